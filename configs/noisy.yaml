@@ -1,0 +1,4 @@
+# The paper's noisy setting: LoCoBot actuation noise (multiplier 0.5) and ANS odometry noise.
+include: default.yaml
+noise: {actuation: true, actuation_multiplier: 0.5, odometry: true, noise_level: 1.0}
+slam: {mode: slam}

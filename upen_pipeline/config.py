@@ -1,0 +1,243 @@
+"""Every setting of the pipeline as pydantic models, loaded from safe YAML with dotted overrides.
+
+    cfg = load_config("configs/explore.yaml", ["planner.name=BITstar", "eval.episodes=3"])
+
+Unknown keys and bad values are rejected with the offending dotted key named.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class SceneConfig(_Section):
+    """Procedural scenes and floor-plan import."""
+
+    free_area_m2: tuple[float, float] = (40.0, 250.0)
+    wall_thickness: tuple[float, float] = (0.10, 0.20)
+    ceiling_height: tuple[float, float] = (2.5, 3.0)
+    door_width: tuple[float, float] = (0.8, 1.0)
+    min_room_side: float = Field(2.2, gt=0.5)
+    furniture_per_room: tuple[int, int] = (1, 4)
+    floorplan_wall_height: float = Field(2.6, gt=0.3)
+    gt_resolution: float = Field(0.05, gt=0.0)
+
+
+class SensorConfig(_Section):
+    width: int = Field(256, ge=8)
+    height: int = Field(256, ge=8)
+    hfov_deg: float = Field(90.0, gt=1.0, lt=179.0)
+    camera_height: float = Field(1.25, gt=0.0)
+    min_depth: float = Field(0.0, ge=0.0)
+    max_depth: float = Field(10.0, gt=0.0)
+    depth_noise: bool = False
+    depth_noise_sigma_at_1m: float = Field(0.01, ge=0.0)  # Redwood-style: sigma grows with depth^2
+    depth_dropout: float = Field(0.01, ge=0.0, le=1.0)
+
+
+class RobotConfig(_Section):
+    forward_step: float = Field(0.25, gt=0.0)
+    turn_deg: float = Field(10.0, gt=0.0)
+    radius: float = Field(0.18, gt=0.0)
+    height: float = Field(1.5, gt=0.0)
+    collision_substep: float = Field(0.01, gt=0.0)
+
+
+class NoiseConfig(_Section):
+    actuation: bool = False
+    actuation_multiplier: float = Field(0.5, ge=0.0)
+    odometry: bool = False
+    noise_level: float = Field(1.0, ge=0.0)
+
+
+class MappingConfig(_Section):
+    resolution: float = Field(0.05, gt=0.0)
+    global_shape: tuple[int, int] = (768, 768)
+    crop_shape: tuple[int, int] = (160, 160)
+    proj_min_depth: float = Field(0.5, ge=0.0)
+    proj_max_depth: float = Field(3.0, gt=0.0)
+    obstacle_height: float = Field(0.25, ge=0.0)  # above the floor: occupied
+    ceiling_cut: float = Field(2.25, gt=0.0)  # above the floor: dropped (ceilings)
+    observation_weight: float = Field(1.0, gt=0.0)  # log-odds weight of one observation
+    logodds_clamp: float = Field(8.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _ranges(self):
+        if self.proj_min_depth >= self.proj_max_depth:
+            raise ValueError("proj_min_depth must be < proj_max_depth")
+        if self.obstacle_height >= self.ceiling_cut:
+            raise ValueError("obstacle_height must be < ceiling_cut")
+        return self
+
+
+class PredictorConfig(_Section):
+    enabled: bool = True
+    members: int = Field(4, ge=1)
+    base_channels: int = Field(16, ge=4)
+    downsample: int = Field(2, ge=1)  # predict at resolution * downsample, upsample back
+    weights: str = "default"  # "default" = the shipped ensemble, else a .safetensors path
+    predict_every: int = Field(1, ge=1)
+    prediction_weight: float = Field(0.3, gt=0.0)  # log-odds weight of one prediction (< 1: correlated)
+    prediction_clamp: float = Field(3.0, gt=0.0)
+    threads: int = Field(2, ge=1)
+
+
+class PlannerConfig(_Section):
+    name: str = "RRT"
+    step_cells: int = Field(5, ge=1)
+    goal_bias: float = Field(0.2, ge=0.0, le=1.0)
+    candidates: int = Field(10, ge=1)
+    max_iterations: int = Field(2500, ge=10)
+    time_limit: float = Field(0.5, gt=0.0)
+    occupied_threshold: float = Field(0.5, gt=0.0, lt=1.0)
+    unknown_is_free: bool = True
+
+
+class PolicyConfig(_Section):
+    method: Literal["upen", "upen-occ", "upen-greedy", "fbe", "direct", "random"] = "upen"
+    replan_every_explore: int = Field(30, ge=1)
+    replan_every_pointnav: int = Field(20, ge=1)
+    a1: float = 0.1
+    a2: float = 0.5
+    branch_length: float = Field(2.5, gt=0.0)
+    stg_distance: float = Field(2.5, gt=0.0)
+    success_radius: float = Field(0.2, gt=0.0)
+
+
+class SlamConfig(_Section):
+    mode: Literal["gt", "odometry", "slam"] = "gt"
+    voxel: float = Field(0.05, gt=0.0)
+    min_fitness: float = Field(0.5, ge=0.0, le=1.0)
+    keyframe_distance: float = Field(0.5, gt=0.0)
+    keyframe_angle_deg: float = Field(15.0, gt=0.0)
+    loop_radius: float = Field(1.0, gt=0.0)
+
+
+class EvalConfig(_Section):
+    task: Literal["explore", "pointnav"] = "explore"
+    scenes: str = "test"
+    episode_set: Literal["explore", "pointnav", "pointnav-hard"] = "explore"
+    episodes: int = Field(2, ge=1)
+    steps: int = Field(500, ge=1)
+    snapshots: list[int] = [500, 1000]
+    backend: Literal["serial", "process", "ray"] = "serial"
+    workers: int = Field(0, ge=0)  # 0 = number of cores
+    out: str = "runs/latest"
+
+
+class Config(_Section):
+    seed: int = 0
+    scene: SceneConfig = SceneConfig()
+    sensor: SensorConfig = SensorConfig()
+    robot: RobotConfig = RobotConfig()
+    noise: NoiseConfig = NoiseConfig()
+    mapping: MappingConfig = MappingConfig()
+    predictor: PredictorConfig = PredictorConfig()
+    planner: PlannerConfig = PlannerConfig()
+    policy: PolicyConfig = PolicyConfig()
+    slam: SlamConfig = SlamConfig()
+    eval: EvalConfig = EvalConfig()
+
+
+def _set_dotted(tree: dict, key: str, value) -> None:
+    node = tree
+    parts = key.split(".")
+    for part in parts[:-1]:
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise ValueError(f"config override '{key}': '{part}' is not a section")
+        node = child
+    node[parts[-1]] = value
+
+
+def parse_override(text: str) -> tuple[str, object]:
+    """'planner.name=BITstar' -> ('planner.name', 'BITstar'); values are parsed as safe YAML."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise ValueError(f"config override '{text}' must look like section.key=value")
+    return key.strip(), yaml.safe_load(raw) if raw.strip() else ""
+
+
+def _format_error(error: ValidationError, source: str) -> str:
+    first = error.errors()[0]
+    key = ".".join(str(p) for p in first["loc"]) or "<root>"
+    if first["type"] == "extra_forbidden":
+        return f"{source}: unknown config key '{key}'"
+    return f"{source}: bad value for '{key}': {first['msg']}"
+
+
+def load_yaml(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"config file '{path}' does not exist")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise ValueError(f"config file '{path}' is not valid YAML: {str(e).splitlines()[0]}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ValueError(f"config file '{path}' must hold a mapping at the top level")
+    return data
+
+
+def resolve_config_path(name: str | Path) -> Path:
+    """A config given as a path, or by name from configs/ ('noisy' -> configs/noisy.yaml)."""
+    path = Path(name)
+    if path.is_file():
+        return path
+    candidate = CONFIG_DIR / f"{name}.yaml"
+    return candidate if candidate.is_file() else path
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None, **sections) -> Config:
+    """Defaults <- YAML file (optional, may `include:` other config files) <- overrides <- keyword sections."""
+    tree: dict = {}
+    source = "defaults"
+    if path is not None:
+        path = resolve_config_path(path)
+        source = str(path)
+        tree = _load_with_includes(path)
+    for text in overrides or []:
+        key, value = parse_override(text)
+        _set_dotted(tree, key, value)
+        source = f"{source} + --set"
+    for key, value in sections.items():
+        _set_dotted(tree, key, value)
+    try:
+        return Config.model_validate(tree)
+    except ValidationError as e:
+        raise ValueError(_format_error(e, source)) from None
+
+
+def _merge(base: dict, top: dict) -> dict:
+    out = dict(base)
+    for key, value in top.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def _load_with_includes(path: Path, depth: int = 0) -> dict:
+    if depth > 8:
+        raise ValueError(f"config file '{path}': include chain too deep")
+    data = load_yaml(path)
+    includes = data.pop("include", [])
+    includes = [includes] if isinstance(includes, str) else includes
+    tree: dict = {}
+    for name in includes:
+        tree = _merge(tree, _load_with_includes(resolve_config_path(path.parent / name), depth + 1))
+    return _merge(tree, data)
+
+
+def dump_config(cfg: Config) -> str:
+    return yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False)

@@ -1,0 +1,106 @@
+"""SE(2) poses and grid geometry: the base layer every other module (sim included) builds on.
+
+Conventions (DESIGN.md section 3): metres and radians; a world pose is (x, y, yaw) with yaw
+counter-clockwise from +x, wrapped to (-pi, pi]; a motion delta (dx, dy, dyaw) is expressed in the
+agent frame (x forward, y left) of the pose it starts from. Grids index [row, col] = [y, x] of the
+grid's own frame, cell (r, c) covering x in [x0 + c*res, x0 + (c+1)*res).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def wrap_angle(angle):
+    """Wrap angles to (-pi, pi]."""
+    wrapped = np.mod(np.asarray(angle, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
+    wrapped = np.where(wrapped == -np.pi, np.pi, wrapped)
+    return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
+
+
+def compose(pose, delta) -> np.ndarray:
+    """pose ⊕ delta: apply an agent-frame motion to a world pose."""
+    x, y, yaw = np.asarray(pose, dtype=float)
+    dx, dy, dyaw = np.asarray(delta, dtype=float)
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([x + c * dx - s * dy, y + s * dx + c * dy, wrap_angle(yaw + dyaw)])
+
+
+def between(pose_a, pose_b) -> np.ndarray:
+    """The agent-frame delta that takes pose_a to pose_b (inverse of `compose`)."""
+    xa, ya, yawa = np.asarray(pose_a, dtype=float)
+    xb, yb, yawb = np.asarray(pose_b, dtype=float)
+    c, s = np.cos(yawa), np.sin(yawa)
+    dx, dy = xb - xa, yb - ya
+    return np.array([c * dx + s * dy, -s * dx + c * dy, wrap_angle(yawb - yawa)])
+
+
+def transform_points(pose, points_xy) -> np.ndarray:
+    """Agent-frame points (..., 2) -> world frame, for an agent at `pose`."""
+    x, y, yaw = np.asarray(pose, dtype=float)
+    c, s = np.cos(yaw), np.sin(yaw)
+    p = np.asarray(points_xy, dtype=float)
+    return np.stack([x + c * p[..., 0] - s * p[..., 1], y + s * p[..., 0] + c * p[..., 1]], axis=-1)
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """A metric grid: lower-left corner `origin_xy`, square cells of `resolution` m, `shape` (rows, cols)."""
+
+    origin_xy: tuple[float, float]
+    resolution: float
+    shape: tuple[int, int]
+
+    def __post_init__(self):
+        if not self.resolution > 0:
+            raise ValueError(f"GridSpec.resolution must be > 0, got {self.resolution}")
+        if len(self.shape) != 2 or min(self.shape) <= 0:
+            raise ValueError(f"GridSpec.shape must be two positive ints, got {self.shape}")
+        object.__setattr__(self, "origin_xy", (float(self.origin_xy[0]), float(self.origin_xy[1])))
+        object.__setattr__(self, "shape", (int(self.shape[0]), int(self.shape[1])))
+
+    @classmethod
+    def centered(cls, shape: tuple[int, int], resolution: float, center_xy=(0.0, 0.0)) -> "GridSpec":
+        """A grid whose cell (H//2, W//2) has its centre exactly at `center_xy` (the egocentric layout)."""
+        h, w = shape
+        x0 = center_xy[0] - (w // 2 + 0.5) * resolution
+        y0 = center_xy[1] - (h // 2 + 0.5) * resolution
+        return cls((x0, y0), resolution, (h, w))
+
+    @property
+    def extent_xy(self) -> tuple[float, float]:
+        return self.shape[1] * self.resolution, self.shape[0] * self.resolution
+
+    @property
+    def cell_area(self) -> float:
+        return self.resolution**2
+
+    def world_to_continuous(self, xy) -> np.ndarray:
+        """World (..., 2) [x, y] -> continuous (..., 2) [row, col]; cell (r, c) spans [r, r+1) x [c, c+1)."""
+        p = np.asarray(xy, dtype=float)
+        col = (p[..., 0] - self.origin_xy[0]) / self.resolution
+        row = (p[..., 1] - self.origin_xy[1]) / self.resolution
+        return np.stack([row, col], axis=-1)
+
+    def world_to_cell(self, xy) -> np.ndarray:
+        """World (..., 2) [x, y] -> integer cells (..., 2) [row, col] (not clipped)."""
+        return np.floor(self.world_to_continuous(xy)).astype(np.int64)
+
+    def cell_to_world(self, rc) -> np.ndarray:
+        """Cells (..., 2) [row, col] -> world (..., 2) [x, y] of the cell centres."""
+        c = np.asarray(rc, dtype=float)
+        x = self.origin_xy[0] + (c[..., 1] + 0.5) * self.resolution
+        y = self.origin_xy[1] + (c[..., 0] + 0.5) * self.resolution
+        return np.stack([x, y], axis=-1)
+
+    def contains(self, rc) -> np.ndarray:
+        c = np.asarray(rc)
+        return (c[..., 0] >= 0) & (c[..., 0] < self.shape[0]) & (c[..., 1] >= 0) & (c[..., 1] < self.shape[1])
+
+    def cell_centers(self) -> tuple[np.ndarray, np.ndarray]:
+        """World x (W,) and y (H,) coordinates of the cell centres."""
+        xs = self.origin_xy[0] + (np.arange(self.shape[1]) + 0.5) * self.resolution
+        ys = self.origin_xy[1] + (np.arange(self.shape[0]) + 0.5) * self.resolution
+        return xs, ys
