@@ -11,7 +11,8 @@ def test_defaults_match_the_paper():
     assert cfg.robot.radius == 0.18 and cfg.predictor.members == 4
 
 
-@pytest.mark.parametrize("name", sorted(p.stem for p in CONFIG_DIR.glob("*.yaml")))
+# train.yaml adds a `train:` section read by upen_pipeline.train (tested in test_train.py).
+@pytest.mark.parametrize("name", sorted(p.stem for p in CONFIG_DIR.glob("*.yaml") if p.stem != "train"))
 def test_every_shipped_config_loads(name):
     assert isinstance(load_config(name), Config)
 

@@ -1,0 +1,274 @@
+"""Several candidate paths per planning call: reseeded solves to a goal, or tree branches.
+
+Determinism: OMPL's global RNG is seeded from `seed` at the start of every call and solves are
+bounded by iterations, so the same seed on the same space gives identical paths (unless the
+time cap cuts a solve short, or the planner is PRM / PRMstar, which only accept a time limit).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from ompl import base as ob
+from ompl import geometric as og
+from scipy.spatial.distance import directed_hausdorff
+
+from .paths import path_length, resample
+from .registry import make_planner, seed_ompl, termination_condition, use_objective
+from .space import GridPlanningSpace
+
+ObjectiveFactory = Callable[[ob.SpaceInformation], ob.OptimizationObjective]
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A planned path (N, 2) of world (x, y) from the (snapped) start."""
+
+    path: np.ndarray
+    length: float
+    exact: bool  # reached the goal within tolerance (False: the planner's closest approach)
+
+
+def _to_xy(path: og.PathGeometric) -> np.ndarray:
+    return np.array([[s[0], s[1]] for s in path.getStates()], dtype=np.float64).reshape(-1, 2)
+
+
+def _snap(space: GridPlanningSpace, xy, name: str, snap_radius: float | None) -> np.ndarray | None:
+    space.require_inside(xy, name)
+    radius = space.robot_radius + 2 * space.resolution if snap_radius is None else float(snap_radius)
+    return space.nearest_valid(xy, radius)
+
+
+def paths_to_goal(
+    space: GridPlanningSpace,
+    start_xy,
+    goal_xy,
+    k: int = 10,
+    planner: str = "RRT",
+    seed: int = 0,
+    max_iterations: int = 20000,
+    time_limit: float = 1.0,
+    objective_factory: ObjectiveFactory | None = None,
+    goal_tolerance: float = 0.1,
+    simplify: bool = False,
+    range_m: float | None = None,
+    goal_bias: float | None = None,
+    snap_radius: float | None = None,
+    allow_approximate: bool = False,
+    planner_settings: dict | None = None,
+) -> list[Candidate]:
+    """Up to `k` paths from start to goal, one per independent seeded solve.
+
+    Start and goal are snapped to the nearest valid state within `snap_radius` (default
+    robot_radius + 2 cells); `goal_tolerance` is measured from the snapped goal and every path
+    starts at the snapped start. Returns [] when either cannot be snapped or the goal is not
+    reachable; only exact solutions are returned unless `allow_approximate`. `time_limit` caps
+    each solve in seconds. `objective_factory(si)` builds the objective for every solve; planners
+    that cannot use it plan without it (warned once per planner name). `planner_settings` go to
+    make_planner (e.g. {"KNearest": False} makes RRTstar's Python-objective calls ~50x fewer).
+    """
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    if goal_tolerance < 0:
+        raise ValueError(f"goal_tolerance must be >= 0 m, got {goal_tolerance}")
+    start = _snap(space, start_xy, "start_xy", snap_radius)
+    goal = _snap(space, goal_xy, "goal_xy", snap_radius)
+    with_objective = objective_factory is not None and use_objective(planner)
+    if start is None or goal is None:
+        return []
+    if not allow_approximate and not space.maybe_connected(start, goal, goal_tolerance):
+        return []
+
+    si = space.si
+    seed_ompl(seed)
+    out: list[Candidate] = []
+    for _ in range(k):
+        pdef = ob.ProblemDefinition(si)
+        pdef.setStartAndGoalStates(space.state(*start), space.state(*goal), float(goal_tolerance))
+        objective = objective_factory(si) if with_objective else None
+        if objective is not None:
+            pdef.setOptimizationObjective(objective)  # must precede planner.setup()
+        solver = make_planner(planner, si, range_m=range_m, goal_bias=goal_bias, **(planner_settings or {}))
+        solver.setProblemDefinition(pdef)
+        solver.setup()
+        solver.solve(termination_condition(planner, max_iterations, time_limit))
+        exact = pdef.hasExactSolution()
+        if not (exact or (allow_approximate and pdef.hasApproximateSolution())):
+            continue
+        path = og.PathGeometric(pdef.getSolutionPath())
+        if simplify:
+            og.PathSimplifier(si, pdef.getGoal(), objective).simplifyMax(path)
+        xy = _to_xy(path)
+        out.append(Candidate(path=xy, length=path_length(xy), exact=bool(exact)))
+    return out
+
+
+# ---------------------------------------------------------------------------------- branches
+def _read_tree(planner: ob.Planner, si: ob.SpaceInformation, name: str):
+    """Vertices (n, 2), parent index (-1 at the root) and root index of a planner's tree."""
+    data = ob.PlannerData(si)
+    planner.getPlannerData(data)
+    n = data.numVertices()
+    if n == 0 or data.numStartVertices() != 1:
+        raise ValueError(f"planner {name} does not grow a single tree from the start")
+    root = data.getStartIndex(0)
+    xy = np.empty((n, 2))
+    parent = np.full(n, -1, dtype=np.int64)
+    for v in range(n):
+        s = data.getVertex(v).getState()
+        xy[v] = s[0], s[1]
+        incoming = data.getIncomingEdges(v)
+        if v != root:
+            if len(incoming) != 1:
+                raise ValueError(f"planner {name} does not grow a single tree from the start")
+            parent[v] = incoming[0]
+    return xy, parent, root
+
+
+def _cost_to_root(xy: np.ndarray, parent: np.ndarray) -> np.ndarray:
+    """Path length from the root to every vertex (pointer doubling: O(n log depth), vectorised)."""
+    has_parent = parent >= 0
+    cost = np.zeros(len(xy))
+    cost[has_parent] = np.hypot(*(xy[has_parent] - xy[parent[has_parent]]).T)
+    ancestor = parent.copy()
+    for _ in range(int(np.ceil(np.log2(len(xy) + 1))) + 1):
+        up = ancestor >= 0
+        if not up.any():
+            return cost
+        cost[up] += cost[ancestor[up]]  # right-hand sides read the old arrays: a simultaneous jump
+        ancestor[up] = ancestor[ancestor[up]]
+    raise ValueError("planner data is not a tree (it has a cycle)")
+
+
+def _chain(v: int, parent: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    chain = [v]
+    while parent[chain[-1]] >= 0:
+        chain.append(int(parent[chain[-1]]))
+    return xy[chain[::-1]]
+
+
+def _last_valid_point(space: GridPlanningSpace, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The point nearest to b on the accepted motion a -> b that is itself a valid state.
+
+    Points between OMPL's motion samples touch only free cells but need not pass the state
+    check; stepping back from b by quarter cells reaches one (a itself is valid).
+    """
+    n = max(1, int(np.ceil(np.hypot(*(b - a)) / (0.25 * space.resolution))))
+    t = np.linspace(1.0, 0.0, n + 1)[:, None]
+    points = a + t * (b - a)
+    return points[int(np.argmax(space.is_valid(points)))]
+
+
+def _farthest_points(points: np.ndarray, seed_point: np.ndarray, k: int, min_separation: float) -> list[int]:
+    """Greedy farthest-point selection, seeded with `seed_point` so ends near it come last."""
+    nearest = np.hypot(*(points - seed_point).T)
+    chosen: list[int] = []
+    while len(chosen) < k:
+        i = int(np.argmax(nearest))
+        if nearest[i] <= min_separation:
+            break
+        chosen.append(i)
+        nearest = np.minimum(nearest, np.hypot(*(points - points[i]).T))
+    return chosen
+
+
+def exploration_branches(
+    space: GridPlanningSpace,
+    start_xy,
+    k: int = 10,
+    max_length: float = 2.5,
+    seed: int = 0,
+    iterations: int = 2000,
+    planner: str = "RRT",
+    range_m: float | None = None,
+    time_limit: float = 1.0,
+    snap_radius: float | None = None,
+    objective_factory: ObjectiveFactory | None = None,
+) -> list[np.ndarray]:
+    """Up to `k` goal-free candidate paths of length <= `max_length` m from the agent.
+
+    Grows one tree (RRT by default, step `range_m`, default max_length / 10) for `iterations`
+    iterations inside the disk of radius `max_length` around the (snapped) start, with a goal
+    that is never satisfied. Every root-to-leaf branch is cut at `max_length`; the k branches
+    whose end points are farthest apart (and from the start) are returned, each starting at the
+    snapped start. [] when the start cannot be snapped or the tree never leaves it.
+    """
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    if not max_length > 0:
+        raise ValueError(f"max_length must be > 0 m, got {max_length}")
+    start = _snap(space, start_xy, "start_xy", snap_radius)
+    with_objective = objective_factory is not None and use_objective(planner)
+    if start is None:
+        return []
+
+    low = (max(space.low[0], start[0] - max_length), max(space.low[1], start[1] - max_length))
+    high = (min(space.high[0], start[0] + max_length), min(space.high[1], start[1] + max_length))
+    _, si, _ = space.make_space_information(low, high, disk_center=start, disk_radius=max_length)
+
+    seed_ompl(seed)
+    pdef = ob.ProblemDefinition(si)
+    # A negative goal threshold is never satisfied: the tree just keeps growing.
+    pdef.setStartAndGoalStates(space.state(*start, si=si), space.state(*start, si=si), -1.0)
+    if with_objective:
+        pdef.setOptimizationObjective(objective_factory(si))
+    tree = make_planner(planner, si, range_m=range_m or max_length / 10, goal_bias=0.0)
+    tree.setProblemDefinition(pdef)
+    tree.setup()
+    tree.solve(termination_condition(planner, iterations, time_limit))
+    if pdef.hasExactSolution():  # bidirectional / batch planners "reach" the goal state regardless
+        raise ValueError(
+            f"planner {planner} does not grow a single tree from the start (it ignores the never-satisfied "
+            "goal); use RRT, RRTstar or KPIECE1"
+        )
+
+    xy, parent, root = _read_tree(tree, si, planner)
+    cost = _cost_to_root(xy, parent)
+    has_parent = parent >= 0
+    is_leaf = np.ones(len(xy), dtype=bool)
+    is_leaf[parent[has_parent]] = False
+
+    # One candidate per edge crossing max_length (cut on it) and per leaf that stays inside.
+    p_cost = np.where(has_parent, cost[np.maximum(parent, 0)], 0.0)
+    crossing = np.flatnonzero(has_parent & (p_cost < max_length) & (cost >= max_length))
+    inside_leaves = np.flatnonzero(is_leaf & has_parent & (cost < max_length))
+    t = (max_length - p_cost[crossing]) / np.maximum(cost[crossing] - p_cost[crossing], 1e-12)
+    cut = xy[parent[crossing]] + t[:, None] * (xy[crossing] - xy[parent[crossing]])
+    ends = np.concatenate([cut, xy[inside_leaves]])
+    if len(ends) == 0:
+        return []
+    chosen = _farthest_points(ends, xy[root], k, min_separation=0.5 * space.resolution)
+
+    branches = []
+    for i in chosen:
+        if i < len(crossing):
+            v = int(crossing[i])
+            stem = _chain(int(parent[v]), parent, xy)
+            branches.append(np.vstack([stem, _last_valid_point(space, stem[-1], ends[i])]))
+        else:
+            branches.append(_chain(int(inside_leaves[i - len(crossing)]), parent, xy))
+    return branches
+
+
+# ---------------------------------------------------------------------------------- diversity
+def pairwise_hausdorff(paths, spacing: float = 0.05) -> np.ndarray:
+    """(K, K) symmetric Hausdorff distances (m) between paths resampled every `spacing` m."""
+    pts = [resample(p, spacing) for p in paths]
+    d = np.zeros((len(pts), len(pts)))
+    for i in range(len(pts)):
+        for j in range(i + 1, len(pts)):
+            d[i, j] = d[j, i] = max(
+                directed_hausdorff(pts[i], pts[j])[0], directed_hausdorff(pts[j], pts[i])[0]
+            )
+    return d
+
+
+def path_diversity(paths, spacing: float = 0.05) -> float:
+    """Mean pairwise Hausdorff distance (m) between paths; 0 for fewer than two paths."""
+    paths = [p.path if isinstance(p, Candidate) else p for p in paths]
+    if len(paths) < 2:
+        return 0.0
+    d = pairwise_hausdorff(paths, spacing)
+    return float(d[np.triu_indices(len(paths), 1)].mean())

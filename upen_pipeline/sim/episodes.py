@@ -1,0 +1,434 @@
+"""Episodes: seeded generation per episode set, habitat-style json.gz I/O, validation, Table IV statistics.
+
+File format (habitat's PointNav layout, in OUR world frame):
+
+    {"format": "upen-episodes-v1", "episode_set": ..., "split": ..., "seed": ...,
+     "episodes": [{"episode_id": "0", "scene_id": "test:3",
+                   "start_position": [x, y, 0.0],            # metres, world frame, z = floor
+                   "start_rotation": [0, 0, sin(yaw/2), cos(yaw/2)],   # quaternion [x, y, z, w] about +z
+                   "goals": [{"position": [x, y, 0.0], "radius": 0.2}],  # [] for exploration
+                   "info": {"geodesic_distance", "euclidean_distance", "geo_to_euclid_ratio", "difficulty"}}]}
+
+Generation is rejection sampling as habitat's / the authors' generator: draw a goal on a large enough
+island, draw starts, reject on distance, GEDR or a failed greedy-follower replay. Same seed, same
+scene name -> same episodes, whatever other scenes are generated with them.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import math
+import zlib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from upen_pipeline.config import Config
+from upen_pipeline.geometry import wrap_angle
+from upen_pipeline.sim.geodesic import SceneGeometry
+from upen_pipeline.sim.robot import Action, Robot
+
+FORMAT = "upen-episodes-v1"
+
+
+@dataclass(frozen=True)
+class ExploreEpisode:
+    episode_id: str
+    scene: str
+    start_pose: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class PointNavEpisode:
+    episode_id: str
+    scene: str
+    start_pose: tuple[float, float, float]
+    goal_xy: tuple[float, float]
+    geodesic_distance: float
+    euclidean_distance: float
+    gedr: float
+    difficulty: str
+
+
+Episode = ExploreEpisode | PointNavEpisode
+
+
+@dataclass(frozen=True)
+class EpisodeSetSpec:
+    """Acceptance rules of one episode set (distances in metres)."""
+
+    name: str
+    pointnav: bool
+    min_geodesic: float = 0.0
+    max_geodesic: float = math.inf
+    min_gedr: float = 1.0
+    min_island_radius: float = 0.0
+    greedy_check: bool = True
+    fixed_difficulty: str | None = None
+
+
+EPISODE_SETS = {
+    "explore": EpisodeSetSpec("explore", pointnav=False, greedy_check=False),
+    "pointnav": EpisodeSetSpec("pointnav", pointnav=True, min_geodesic=1.0, max_geodesic=20.0, min_gedr=1.1),
+    # The paper's MP3D Val-Hard rules (upen_code_facts section 14).
+    "pointnav-hard": EpisodeSetSpec(
+        "pointnav-hard", True, min_geodesic=4.0, max_geodesic=13.0, min_gedr=2.5, min_island_radius=1.5,
+        fixed_difficulty="hard",
+    ),
+}
+
+
+def difficulty_of(geodesic: float) -> str:
+    """The test-split rule of the authors' metrics: > 13 m hard, > 7 m medium, else easy."""
+    return "hard" if geodesic > 13.0 else "medium" if geodesic > 7.0 else "easy"
+
+
+def episode_set(name: str) -> EpisodeSetSpec:
+    if name not in EPISODE_SETS:
+        raise ValueError(f"unknown episode set '{name}' (choose from {', '.join(EPISODE_SETS)})")
+    return EPISODE_SETS[name]
+
+
+# ----- greedy follower (solvability check) ------------------------------------------------------
+def greedy_follower(
+    geometry: SceneGeometry,
+    start_pose,
+    goal_xy,
+    config: Config | None = None,
+    max_steps: int = 500,
+    stop_radius: float = 0.15,
+    lookahead: float = 0.5,
+) -> list[Action] | None:
+    """Noise-free discrete actions that take the robot from `start_pose` to `goal_xy`, ending in STOP.
+
+    Each step aims at the cell within `lookahead` m, reachable in a straight collision-free line, that
+    is geodesically closest to the goal; it turns while more than 0.55 turn off that bearing (more than
+    half a turn, so it cannot flip-flop), else moves forward, and STOPs within `stop_radius` m
+    (geodesic). None when it fails (step budget, or blocked three times in a row).
+    """
+    config = config or Config()
+    nav, spec = geometry.navigable, geometry.spec
+    robot = Robot(geometry.clearance, config.robot, pose=start_pose)
+    field = nav.distance_field(goal_xy)
+    turn_threshold = 0.55 * np.deg2rad(config.robot.turn_deg)
+    k = int(np.ceil(lookahead / spec.resolution))
+    offsets = np.stack(np.mgrid[-k : k + 1, -k : k + 1], axis=-1).reshape(-1, 2)
+    offsets = offsets[np.linalg.norm(offsets, axis=-1) * spec.resolution <= lookahead]
+    goal = np.asarray(goal_xy, dtype=float)
+    actions: list[Action] = []
+    blocked = 0
+    for _ in range(max_steps):
+        pose = robot.pose
+        if nav.distance_from_field(field, pose[:2]) <= stop_radius:
+            actions.append(Action.STOP)
+            return actions
+        target = _pursuit_target(robot, field, spec, pose, offsets, goal)
+        if target is None:
+            return None
+        error = wrap_angle(math.atan2(target[1] - pose[1], target[0] - pose[0]) - pose[2])
+        if error > turn_threshold:
+            action = Action.TURN_LEFT
+        elif error < -turn_threshold:
+            action = Action.TURN_RIGHT
+        else:
+            action = Action.MOVE_FORWARD
+        result = robot.step(action)
+        actions.append(action)
+        blocked = blocked + 1 if result.collided and np.linalg.norm(result.true_delta[:2]) < 0.01 else 0
+        if blocked >= 3:
+            return None
+    return None
+
+
+def _pursuit_target(robot: Robot, field, spec, pose, offsets, goal, margins=(0.1, 0.05, 0.0)):
+    """The lowest-field cell of the lookahead disc that a straight move reaches (the goal if in sight).
+
+    Cells and segments with `margin` m of spare clearance are preferred, trying each margin in turn,
+    so the pursuit point stays off walls and door jambs that a 10-degree heading error would hit.
+    """
+    reach = np.abs(offsets).max() * spec.resolution
+    if np.linalg.norm(goal - pose[:2]) <= reach and robot.is_free(_segment(pose[:2], goal, spec.resolution / 2)).all():
+        return goal
+    cells = spec.world_to_cell(pose[:2]) + offsets
+    cells = cells[spec.contains(cells)]
+    values = field[cells[:, 0], cells[:, 1]]
+    order = [i for i in np.argsort(values, kind="stable") if np.isfinite(values[i])]
+    centres = spec.cell_to_world(cells[order]) if order else np.zeros((0, 2))
+    if len(centres) == 0:
+        return None
+    spare = robot.clearance(centres) - robot.config.radius
+    for margin in margins:
+        for centre in centres[spare >= margin][:50]:
+            seg = _segment(pose[:2], centre, spec.resolution / 2)
+            if (robot.clearance(seg[1:]) - robot.config.radius >= margin).all():
+                return centre
+    return None
+
+
+def _segment(a, b, step: float) -> np.ndarray:
+    n = max(1, int(np.ceil(np.linalg.norm(b - a) / step)))
+    return a + np.linspace(0.0, 1.0, n + 1)[:, None] * (b - a)
+
+
+# ----- generation -------------------------------------------------------------------------------
+def _scene_rng(seed: int, scene_name: str) -> np.random.Generator:
+    return np.random.default_rng([int(seed), zlib.crc32(scene_name.encode())])
+
+
+def _start_pose(xy, rng) -> tuple[float, float, float]:
+    return (float(xy[0]), float(xy[1]), float(wrap_angle(rng.uniform(-np.pi, np.pi))))
+
+
+def generate_scene_episodes(
+    geometry: SceneGeometry,
+    set_name: str,
+    count: int,
+    seed: int = 0,
+    config: Config | None = None,
+    max_goals: int = 400,
+    starts_per_goal: int = 50,
+    id_offset: int = 0,
+) -> list[Episode]:
+    """Up to `count` episodes of one scene (fewer when the rejection budget runs out)."""
+    spec, config = episode_set(set_name), config or Config()
+    nav, name = geometry.navigable, geometry.scene.name
+    rng = _scene_rng(seed, name)
+    episodes: list[Episode] = []
+    if not spec.pointnav:
+        for i in range(count):
+            start = _start_pose(nav.sample_navigable(rng, nav.largest_component()), rng)
+            episodes.append(ExploreEpisode(str(id_offset + i), name, start))
+        return episodes
+    for _ in range(max_goals):
+        if len(episodes) == count:
+            break
+        goal = nav.sample_navigable(rng)
+        if nav.island_radius(goal) < spec.min_island_radius:
+            continue
+        field = nav.distance_field(goal)
+        for _ in range(starts_per_goal):
+            start_xy = nav.sample_navigable(rng)
+            geo = nav.distance_from_field(field, start_xy)
+            euclid = float(np.linalg.norm(start_xy - goal))
+            if not (spec.min_geodesic < geo < spec.max_geodesic) or euclid <= 0:
+                continue
+            if geo / euclid < spec.min_gedr:
+                continue
+            start = _start_pose(start_xy, rng)
+            if spec.greedy_check and greedy_follower(geometry, start, goal, config) is None:
+                continue
+            episodes.append(
+                PointNavEpisode(
+                    episode_id=str(id_offset + len(episodes)),
+                    scene=name,
+                    start_pose=start,
+                    goal_xy=(float(goal[0]), float(goal[1])),
+                    geodesic_distance=float(geo),
+                    euclidean_distance=euclid,
+                    gedr=float(geo / euclid),
+                    difficulty=spec.fixed_difficulty or difficulty_of(geo),
+                )
+            )
+            break  # one episode per goal, as habitat draws a fresh pair each time
+    return episodes
+
+
+def generate_episodes(
+    scenes: Sequence,
+    set_name: str,
+    per_scene: int,
+    seed: int = 0,
+    config: Config | None = None,
+) -> tuple[list[Episode], dict[str, int]]:
+    """Episodes for each scene (a `Scene` or a name for `scenes.load_scene`), ids unique over the set.
+
+    Returns the episodes and, per scene, how many were found (less than `per_scene` when the scene
+    has too few valid pairs, e.g. no U-turns for pointnav-hard).
+    """
+    config = config or Config()
+    episode_set(set_name)
+    if per_scene < 1:
+        raise ValueError(f"episodes per scene must be >= 1, got {per_scene}")
+    episodes: list[Episode] = []
+    found: dict[str, int] = {}
+    for scene in scenes:
+        geometry = SceneGeometry.from_scene(_as_scene(scene, config), config)
+        new = generate_scene_episodes(geometry, set_name, per_scene, seed, config, id_offset=len(episodes))
+        found[geometry.scene.name] = len(new)
+        episodes.extend(new)
+    return episodes, found
+
+
+def _as_scene(scene, config: Config):
+    if isinstance(scene, str):
+        from upen_pipeline.sim.scenes import load_scene  # written alongside; imported when needed
+
+        return load_scene(scene, config.scene)
+    return scene
+
+
+# ----- I/O --------------------------------------------------------------------------------------
+def _quaternion_z(yaw: float) -> list[float]:
+    return [0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)]
+
+
+def episode_to_dict(ep: Episode, goal_radius: float = 0.2) -> dict:
+    x, y, yaw = ep.start_pose
+    out = {
+        "episode_id": ep.episode_id,
+        "scene_id": ep.scene,
+        "start_position": [x, y, 0.0],
+        "start_rotation": _quaternion_z(yaw),
+        "goals": [],
+        "info": {},
+    }
+    if isinstance(ep, PointNavEpisode):
+        out["goals"] = [{"position": [ep.goal_xy[0], ep.goal_xy[1], 0.0], "radius": goal_radius}]
+        out["info"] = {
+            "geodesic_distance": ep.geodesic_distance,
+            "euclidean_distance": ep.euclidean_distance,
+            "geo_to_euclid_ratio": ep.gedr,
+            "difficulty": ep.difficulty,
+        }
+    return out
+
+
+def save_episodes(episodes: Sequence[Episode], path: str | Path, goal_radius: float = 0.2, **meta) -> Path:
+    """Write a habitat-style `.json.gz` (extra keyword metadata goes to the top level)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = {"format": FORMAT, **meta, "episodes": [episode_to_dict(e, goal_radius) for e in episodes]}
+    tmp = path.with_name(path.name + ".tmp")
+    with gzip.open(tmp, "wt", encoding="utf-8") as f:
+        json.dump(data, f)
+    tmp.replace(path)  # never leave a half-written file under the real name
+    return path
+
+
+def episode_from_dict(d: dict, where: str = "episode") -> Episode:
+    """Inverse of `episode_to_dict` (no validation against the scene)."""
+    return _episode_from_dict(d, where)
+
+
+def _episode_from_dict(d: dict, where: str) -> Episode:
+    try:
+        eid, scene = str(d["episode_id"]), str(d["scene_id"])
+        pos, rot = [float(v) for v in d["start_position"]], [float(v) for v in d["start_rotation"]]
+        goals = d.get("goals") or []
+        info = d.get("info") or {}
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"{where}: malformed episode ({type(e).__name__}: {e})") from None
+    where = f"{where}: episode {eid} ({scene})"
+    if len(pos) < 2 or len(rot) != 4 or not all(map(math.isfinite, pos + rot)):
+        raise ValueError(f"{where}: start_position must be [x, y, z] and start_rotation [x, y, z, w], finite")
+    if abs(rot[0]) > 1e-6 or abs(rot[1]) > 1e-6 or abs(math.hypot(rot[2], rot[3]) - 1.0) > 1e-4:
+        raise ValueError(f"{where}: start_rotation {rot} is not a unit quaternion about +z")
+    start = (pos[0], pos[1], float(wrap_angle(2.0 * math.atan2(rot[2], rot[3]))))
+    if not goals:
+        return ExploreEpisode(eid, scene, start)
+    try:
+        gx, gy = (float(v) for v in goals[0]["position"][:2])
+        return PointNavEpisode(
+            eid, scene, start, (gx, gy),
+            geodesic_distance=float(info["geodesic_distance"]),
+            euclidean_distance=float(info["euclidean_distance"]),
+            gedr=float(info["geo_to_euclid_ratio"]),
+            difficulty=str(info.get("difficulty", "")),
+        )
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"{where}: malformed goal or info ({type(e).__name__}: {e})") from None
+
+
+def read_episode_file(path: str | Path) -> tuple[list[Episode], dict]:
+    """Parse a `.json.gz` (or plain `.json`) episode file without validation -> (episodes, metadata)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"episode file '{path}' does not exist")
+    try:
+        opener = gzip.open if path.suffix == ".gz" else open
+        with opener(path, "rt", encoding="utf-8") as f:
+            data = json.load(f)
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path}: not a readable episode file ({type(e).__name__}: {e})") from None
+    if not isinstance(data, dict) or not isinstance(data.get("episodes"), list):
+        raise ValueError(f"{path}: expected a JSON object with an 'episodes' list")  # noqa: TRY004 (bad file content)
+    episodes = [_episode_from_dict(d, str(path)) for d in data["episodes"]]
+    return episodes, {k: v for k, v in data.items() if k != "episodes"}
+
+
+def validate_episode(ep: Episode, geometry: SceneGeometry, where: str = "", tolerance: float = 0.03) -> None:
+    """Raise one ValueError line naming `where`, the episode and the problem, or return None."""
+    prefix = f"{where}: episode {ep.episode_id} ({ep.scene})"
+    nav = geometry.navigable
+    if not geometry.clearance(np.asarray(ep.start_pose[:2])) >= geometry.navigable.robot_radius:
+        raise ValueError(f"{prefix}: start ({ep.start_pose[0]:.2f}, {ep.start_pose[1]:.2f}) is not navigable")
+    if not isinstance(ep, PointNavEpisode):
+        return
+    gx, gy = ep.goal_xy
+    cell = nav.cell_of((gx, gy))
+    if cell is None or geometry.gt[cell] == 0:
+        raise ValueError(f"{prefix}: goal ({gx:.2f}, {gy:.2f}) is off the floor of the scene")
+    if geometry.gt[cell] == 1:
+        raise ValueError(f"{prefix}: goal ({gx:.2f}, {gy:.2f}) is inside a wall or obstacle")
+    if not nav.navigable[cell]:
+        raise ValueError(f"{prefix}: goal ({gx:.2f}, {gy:.2f}) is closer to an obstacle than the robot radius")
+    geo = nav.geodesic_distance(ep.start_pose[:2], ep.goal_xy)
+    if not math.isfinite(geo):
+        raise ValueError(f"{prefix}: goal ({gx:.2f}, {gy:.2f}) is unreachable from the start")
+    if abs(geo - ep.geodesic_distance) > max(0.05, tolerance * geo):
+        raise ValueError(
+            f"{prefix}: stored geodesic_distance {ep.geodesic_distance:.3f} m differs from the scene's {geo:.3f} m"
+        )
+
+
+SceneSource = Mapping[str, object] | Callable[[str], object] | None
+
+
+def load_episodes(
+    path: str | Path, config: Config | None = None, scenes: SceneSource = None, validate: bool = True
+) -> list[Episode]:
+    """Read and (by default) validate every episode against its scene.
+
+    `scenes` maps scene ids to `Scene` objects (or is a callable id -> Scene); ids it lacks are
+    loaded with `scenes.load_scene`.
+    """
+    config = config or Config()
+    episodes, _ = read_episode_file(path)
+    if not validate:
+        return episodes
+    cache: dict[str, SceneGeometry] = {}
+    for ep in episodes:
+        if ep.scene not in cache:
+            cache[ep.scene] = SceneGeometry.from_scene(_lookup_scene(ep.scene, scenes, config, path), config)
+        validate_episode(ep, cache[ep.scene], str(path))
+    return episodes
+
+
+def _lookup_scene(scene_id: str, scenes: SceneSource, config: Config, path):
+    if callable(scenes):
+        return scenes(scene_id)
+    if scenes is not None and scene_id in scenes:
+        return scenes[scene_id]
+    try:
+        return _as_scene(scene_id, config)
+    except (ValueError, FileNotFoundError) as e:
+        raise ValueError(f"{path}: scene '{scene_id}' cannot be loaded: {e}") from None
+
+
+# ----- statistics -------------------------------------------------------------------------------
+def table_iv_stats(episodes: Sequence[Episode]) -> dict:
+    """The paper's Table IV columns: count, average geodesic distance, average and minimum GEDR."""
+    nav = [e for e in episodes if isinstance(e, PointNavEpisode)]
+    geo = np.array([e.geodesic_distance for e in nav])
+    gedr = np.array([e.gedr for e in nav])
+    return {
+        "count": len(episodes),
+        "avg_geodesic": float(geo.mean()) if len(nav) else float("nan"),
+        "avg_gedr": float(gedr.mean()) if len(nav) else float("nan"),
+        "min_gedr": float(gedr.min()) if len(nav) else float("nan"),
+        "difficulty": {d: sum(e.difficulty == d for e in nav) for d in sorted({e.difficulty for e in nav})},
+        "scenes": len({e.scene for e in episodes}),
+    }

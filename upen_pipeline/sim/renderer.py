@@ -1,0 +1,121 @@
+"""Depth images of a `Scene` by ray casting with Open3D's `RaycastingScene`.
+
+Rays go through pixel centres (u + 0.5, v + 0.5) with camera-frame directions K^-1 [u+0.5, v+0.5, 1];
+their z component is 1, so the hit distance Open3D returns is already z-depth. The camera-frame
+directions are computed once; each frame only rotates them into the world and casts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import open3d as o3d
+
+from upen_pipeline.camera import intrinsics, world_from_camera
+from upen_pipeline.config import SensorConfig
+from upen_pipeline.sim.scene import Scene
+
+
+def camera_ray_directions(width: int, height: int, K: np.ndarray) -> np.ndarray:
+    """(H*W, 3) camera-frame ray directions through pixel centres, with z = 1 (row-major pixels)."""
+    u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+    x = (u - K[0, 2]) / K[0, 0]
+    y = (v - K[1, 2]) / K[1, 1]
+    return np.stack([x, y, np.ones_like(x)], axis=-1).reshape(-1, 3)
+
+
+def add_depth_noise(
+    depth: np.ndarray,
+    sigma_at_1m: float,
+    dropout: float,
+    rng: np.random.Generator,
+    min_depth: float = 0.0,
+    max_depth: float = np.inf,
+) -> np.ndarray:
+    """Redwood-style noise: Gaussian with sigma = sigma_at_1m * depth^2, plus random dropouts to 0.
+
+    Pixels without a return stay 0; values pushed outside [min_depth, max_depth] (or to <= 0) become 0.
+    """
+    valid = depth > 0
+    noisy = (
+        depth + rng.standard_normal(depth.shape, dtype=np.float32) * np.float32(sigma_at_1m) * depth * depth
+    )
+    out_of_range = (noisy <= 0) | (noisy < min_depth) | (noisy > max_depth)
+    noisy[(rng.random(depth.shape) < dropout) | ~valid | out_of_range] = 0.0
+    return noisy.astype(np.float32, copy=False)
+
+
+class DepthRenderer:
+    """z-depth (H, W) float32 images of `scene` for robot poses (x, y, yaw); 0 = no return."""
+
+    def __init__(self, scene: Scene, sensor: SensorConfig, seed: int | None = None):
+        self.scene, self.sensor = scene, sensor
+        self.K = intrinsics(sensor.width, sensor.height, sensor.hfov_deg)
+        vertices, triangles = scene.mesh_arrays()
+        self._raycast = o3d.t.geometry.RaycastingScene()
+        self._raycast.add_triangles(
+            o3d.core.Tensor(np.ascontiguousarray(vertices, dtype=np.float32)),
+            o3d.core.Tensor(np.ascontiguousarray(triangles, dtype=np.uint32)),
+        )
+        self.num_triangles = len(triangles)
+        # Per-axis contiguous copies of the camera-frame directions, and a scratch column.
+        self._dirs_cam = np.ascontiguousarray(
+            camera_ray_directions(sensor.width, sensor.height, self.K).T, dtype=np.float32
+        )
+        self._scratch = np.empty(self._dirs_cam.shape[1], dtype=np.float32)
+        self._rays = np.empty((self._dirs_cam.shape[1], 6), dtype=np.float32)
+        self._rays_tensor = o3d.core.Tensor.from_numpy(self._rays)  # shares memory with self._rays
+        self.rng = np.random.default_rng(seed)
+
+    @property
+    def raycasting_scene(self) -> o3d.t.geometry.RaycastingScene:
+        return self._raycast
+
+    def camera_pose(self, pose) -> np.ndarray:
+        """4x4 world_from_camera for a robot at `pose`."""
+        return world_from_camera(np.asarray(pose, dtype=float), self.sensor.camera_height)
+
+    def render(self, pose) -> np.ndarray:
+        """Depth (H, W) float32 for a robot at world pose (x, y, yaw)."""
+        pose = np.asarray(pose, dtype=float)
+        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+            raise ValueError(f"render pose must be three finite numbers (x, y, yaw), got {pose.tolist()}")
+        T = self.camera_pose(pose)
+        self._rays[:, :3] = T[:3, 3]
+        self._rotate_directions(T[:3, :3])
+        t_hit = self._raycast.cast_rays(self._rays_tensor)["t_hit"].numpy()
+        depth = t_hit.reshape(self.sensor.height, self.sensor.width).copy()
+        depth[~np.isfinite(depth) | (depth < self.sensor.min_depth) | (depth > self.sensor.max_depth)] = 0.0
+        if self.sensor.depth_noise:
+            s = self.sensor
+            depth = add_depth_noise(
+                depth, s.depth_noise_sigma_at_1m, s.depth_dropout, self.rng, s.min_depth, s.max_depth
+            )
+        return depth
+
+    def _rotate_directions(self, R: np.ndarray) -> None:
+        """rays[:, 3:] = R @ d for every camera-frame direction d.
+
+        Element-wise on contiguous columns rather than a BLAS matmul: multithreaded BLAS on a
+        (65536 x 3) @ (3 x 3) product stalls for tens of ms when the cores are busy. Zero entries of
+        R (a level camera has three) are skipped.
+        """
+        for i in range(3):
+            column = self._rays[:, 3 + i]
+            terms = [(np.float32(R[i, j]), self._dirs_cam[j]) for j in range(3) if R[i, j] != 0.0]
+            if not terms:
+                column[:] = 0.0
+                continue
+            np.multiply(terms[0][1], terms[0][0], out=self._scratch)
+            for coefficient, direction in terms[1:]:
+                self._scratch += coefficient * direction
+            column[:] = self._scratch
+
+    def render_pinhole(self, pose) -> np.ndarray:
+        """The same depth through Open3D's `create_rays_pinhole` (kept to cross-check and time `render`)."""
+        T = self.camera_pose(pose)
+        rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(
+            o3d.core.Tensor(self.K), o3d.core.Tensor(np.linalg.inv(T)), self.sensor.width, self.sensor.height
+        )
+        depth = self._raycast.cast_rays(rays)["t_hit"].numpy().copy()
+        depth[~np.isfinite(depth) | (depth < self.sensor.min_depth) | (depth > self.sensor.max_depth)] = 0.0
+        return depth
