@@ -130,6 +130,7 @@ class EvalConfig(_Section):
     episodes: int = Field(2, ge=1)
     steps: int = Field(500, ge=1)
     snapshots: list[int] = [500, 1000]
+    curve_every: int = Field(25, ge=0)  # map metrics every k steps for the curves (0: off)
     backend: Literal["serial", "process", "ray"] = "serial"
     workers: int = Field(0, ge=0)  # 0 = number of cores
     out: str = "runs/latest"

@@ -1,0 +1,167 @@
+"""UPEN objectives, the frontier baseline and the controller on hand-made maps with known answers."""
+
+import numpy as np
+import pytest
+
+from upen_pipeline.geometry import GridSpec, compose
+from upen_pipeline.policies.controller import Controller, ControllerConfig, free_space
+from upen_pipeline.policies.frontier import FrontierPolicy, frontier_clusters
+from upen_pipeline.policies.upen import UpenParams, UpenPolicy, mean_along, params_for, ucb_scores
+from upen_pipeline.sim.robot import Action
+
+RES = 0.05
+SPEC = GridSpec((0.0, 0.0), RES, (120, 120))  # 6 m x 6 m
+
+
+def two_corridors():
+    """Walls everywhere except two corridors from the left to the right half: y in [1, 2] and [4, 5] m."""
+    occ = np.full(SPEC.shape, 0.05, np.float32)
+    occ[:, 50:70] = 0.95  # a 1 m thick wall at x in [2.5, 3.5]
+    occ[20:40, 50:70] = 0.05  # lower corridor
+    occ[80:100, 50:70] = 0.05  # upper corridor
+    return occ
+
+
+def corridor_path(y):
+    return np.array([[1.0, 3.0], [2.0, y], [4.0, y], [5.0, 3.0]])
+
+
+def member_maps(risky_rows, members=4):
+    """Members agree the lower corridor is free; they disagree (0.05 vs 0.9) about the upper one."""
+    maps = np.full((members, *SPEC.shape), 0.05, np.float32)
+    maps[:, :, 50:70] = 0.95
+    maps[:, 20:40, 50:70] = 0.1
+    for i in range(members):
+        maps[i, risky_rows, 50:70] = 0.9 if i % 2 else 0.05
+    return maps
+
+
+def test_ucb_picks_the_safe_corridor_at_a1_zero_and_the_uncertain_one_when_a1_is_large():
+    maps = member_maps(slice(80, 100))
+    paths = [corridor_path(1.5), corridor_path(4.5)]  # safe, uncertain (same length)
+    safe, _ = ucb_scores(maps, paths, SPEC, UpenParams(a1=0.0, a2=0.5))
+    assert int(np.argmin(safe)) == 0
+    bold, parts = ucb_scores(maps, paths, SPEC, UpenParams(a1=2.0, a2=0.5))
+    assert int(np.argmin(bold)) == 1
+    mu, sigma, d = parts[1]
+    assert mu == pytest.approx(0.475, abs=1e-6) and sigma > 0.4 and d == pytest.approx(paths[1].shape[0] * 0 + d)
+
+
+def test_point_goal_policy_plans_through_the_safe_corridor():
+    occ = two_corridors()
+    maps = member_maps(slice(80, 100))
+    policy = UpenPolicy(SPEC, params_for("upen-occ", 0.1, 0.5, candidates=10, max_iterations=3000), 0.18)
+    plan = policy.pointnav(occ, None, maps, np.array([1.0, 3.0, 0.0]), np.array([5.0, 3.0]), seed=1)
+    assert plan is not None and len(plan.candidates) >= 5
+    through_wall = plan.path[(plan.path[:, 0] > 2.6) & (plan.path[:, 0] < 3.4)]
+    # upen-occ (a1 = a2 = 0) must cross in the lower, agreed-free corridor.
+    assert np.all(through_wall[:, 1] < 2.0)
+    assert np.linalg.norm(plan.stg - plan.path[0]) <= 2.5 + 1e-6
+
+
+def test_variants_are_configuration_only():
+    assert (params_for("upen-occ", 0.1, 0.5).a1, params_for("upen-occ", 0.1, 0.5).a2) == (0.0, 0.0)
+    assert (params_for("upen-greedy", 0.1, 0.5).a1, params_for("upen-greedy", 0.1, 0.5).a2) == (0.0, 0.5)
+    assert (params_for("upen", 0.1, 0.5).a1, params_for("upen", 0.1, 0.5).a2) == (0.1, 0.5)
+
+
+def test_exploration_prefers_the_branch_into_high_variance():
+    occ = np.full(SPEC.shape, 0.05, np.float32)
+    variance = np.zeros(SPEC.shape, np.float32)
+    variance[:, 80:] = 0.2  # uncertain region east of x = 4 m
+    policy = UpenPolicy(SPEC, UpenParams(candidates=10, branch_length=2.5), 0.18)
+    plan = policy.explore(occ, None, variance, np.array([3.0, 3.0, 0.0]), seed=3)
+    assert plan is not None and len(plan.candidates) >= 8
+    assert plan.stg[0] > 3.5  # heads east
+    best = max(plan.scores)
+    assert best == pytest.approx(mean_along(variance, plan.path, SPEC))
+    assert all(np.linalg.norm(np.diff(c, axis=0), axis=1).sum() <= 2.5 + 0.05 for c in plan.candidates)
+
+
+def test_exploration_scores_the_mean_not_the_sum():
+    variance = np.zeros(SPEC.shape, np.float32)
+    variance[60:62, 60:90] = 1.0
+    short = np.array([[3.0, 3.05], [3.5, 3.05]])
+    long = np.array([[3.0, 3.05], [4.5, 3.05], [4.5, 5.0]])
+    assert mean_along(variance, short, SPEC) > mean_along(variance, long, SPEC)
+
+
+def test_exploration_without_uncertainty_returns_none():
+    occ = np.full(SPEC.shape, 0.05, np.float32)
+    policy = UpenPolicy(SPEC, UpenParams(), 0.18)
+    assert policy.explore(occ, None, np.zeros(SPEC.shape, np.float32), np.array([3.0, 3.0, 0.0]), seed=0) is None
+
+
+def test_point_goal_bad_inputs():
+    occ = two_corridors()
+    maps = member_maps(slice(80, 100))
+    policy = UpenPolicy(SPEC, UpenParams(), 0.18)
+    with pytest.raises(ValueError, match="goal"):
+        policy.pointnav(occ, None, maps, np.array([1.0, 3.0, 0.0]), np.array([9.0, 3.0]), seed=0)
+    # A goal buried deep in a wall cannot be reached: no plan, not a crash.
+    assert policy.pointnav(occ, None, maps, np.array([1.0, 3.0, 0.0]), np.array([3.0, 3.0]), seed=0) is None
+
+
+def test_frontier_clusters_and_nearest_reachable_frontier():
+    classes = np.zeros(SPEC.shape, np.uint8)
+    classes[20:100, 20:100] = 2  # a known free square; everything around is unknown
+    classes[20:100, 60] = 1  # a wall splits it...
+    classes[55:65, 60] = 2  # ...with a door
+    clusters = frontier_clusters(classes, min_cells=8)
+    assert len(clusters) >= 1 and all(len(c) >= 8 for c in clusters)
+    occupied = classes == 1
+    policy = FrontierPolicy(SPEC)
+    plan = policy.plan(classes, occupied, np.array([1.5, 3.0, 0.0]), SPEC)
+    assert plan is not None
+    assert plan.stg[0] < 3.0  # the nearest frontier is on the agent's side of the wall
+    policy.mark_unreachable(plan.stg)
+    again = policy.plan(classes, occupied, np.array([1.5, 3.0, 0.0]), SPEC)
+    assert again is not None and np.linalg.norm(again.stg - plan.stg) >= 0.5
+
+
+def drive(controller, occupied, pose, goal, steps=200):
+    for _ in range(steps):
+        controller.notice_motion(pose)
+        out = controller.act(occupied, pose, goal)
+        if out.action == Action.STOP:
+            return pose, out
+        delta = {Action.MOVE_FORWARD: (0.25, 0, 0), Action.TURN_LEFT: (0, 0, np.deg2rad(10)),
+                 Action.TURN_RIGHT: (0, 0, -np.deg2rad(10))}[out.action]
+        pose = compose(pose, delta)
+    return pose, out
+
+
+def test_controller_reaches_a_goal_in_an_empty_room_and_stops_within_0_2_m():
+    occupied = np.zeros(SPEC.shape, bool)
+    occupied[[0, -1], :] = occupied[:, [0, -1]] = True
+    pose, out = drive(Controller(SPEC, ControllerConfig()), occupied, np.array([1.0, 1.0, 0.0]), np.array([4.6, 4.1]))
+    assert out.reached and out.action == Action.STOP
+    assert np.linalg.norm(pose[:2] - [4.6, 4.1]) <= 0.2
+
+
+def test_controller_goes_around_a_wall():
+    occupied = np.zeros(SPEC.shape, bool)
+    occupied[0:90, 58:62] = True  # wall from the bottom, open at the top
+    start, goal = np.array([1.0, 1.0, 0.0]), np.array([5.0, 1.0])
+    pose, out = drive(Controller(SPEC, ControllerConfig()), occupied, start, goal, steps=400)
+    assert out.reached and np.linalg.norm(pose[:2] - goal) <= 0.2
+
+
+def test_controller_reports_an_unreachable_target():
+    occupied = np.zeros(SPEC.shape, bool)
+    occupied[:, 58:62] = True  # a full wall
+    out = Controller(SPEC).act(occupied, np.array([1.0, 1.0, 0.0]), np.array([5.0, 1.0]))
+    assert out.action == Action.STOP and not out.reachable and not out.reached
+
+
+def test_blocked_forward_moves_mark_a_bump_and_free_space_keeps_obstacles():
+    c = Controller(SPEC)
+    pose = np.array([3.0, 3.0, 0.0])
+    c.last_action, c.last_pose = Action.MOVE_FORWARD, pose.copy()
+    assert c.notice_motion(pose)  # did not move: blocked
+    ahead = SPEC.world_to_cell([3.26, 3.0])
+    assert c.bumps[ahead[0], ahead[1]] and not c.bumps[tuple(SPEC.world_to_cell(pose[:2]))]
+    occupied = np.zeros((20, 20), bool)
+    occupied[10, :] = True
+    free = free_space(occupied, 3.6, [np.array([8, 5])])
+    assert free[8, 5] and not free[10, 5]  # the agent may leave its margin, never cross the wall

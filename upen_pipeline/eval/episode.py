@@ -1,0 +1,161 @@
+"""One episode end to end: environment + agent, map snapshots, and the paper's metrics.
+
+Map metrics are taken at every step in `eval.snapshots` (e.g. 500 and 1000) of ONE run. The agent's
+map lives in its own start frame; it is resampled onto the scene's GT grid (nearest) through the true
+start pose before comparison, so no metric ever reads GT into the agent.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy import ndimage
+
+from upen_pipeline.agent import Agent
+from upen_pipeline.config import Config
+from upen_pipeline.eval import metrics
+from upen_pipeline.geometry import between
+from upen_pipeline.sim.env import GroundTruth, UpenEnv
+from upen_pipeline.sim.episodes import Episode
+from upen_pipeline.sim.robot import Action
+
+FREE = 2
+
+
+def reachable_free(truth: GroundTruth) -> np.ndarray:
+    """GT free cells connected to the start: the navigable-and-visible area coverage % refers to."""
+    free = truth.gt_map == FREE
+    labels, _ = ndimage.label(free, structure=np.ones((3, 3)))
+    rc = truth.spec.world_to_cell(truth.start_pose[:2])
+    r, c = np.clip(rc, 0, np.array(free.shape) - 1)
+    if labels[r, c] == 0:  # the start cell itself may be a wall-adjacent cell: use the nearest free one
+        nearest = ndimage.distance_transform_edt(labels == 0, return_indices=True)[1]
+        r, c = nearest[0][r, c], nearest[1][r, c]
+    return labels == labels[r, c]
+
+
+def map_snapshot(agent: Agent, truth: GroundTruth, reference: np.ndarray) -> dict:
+    cell = truth.spec.cell_area
+    belief = metrics.resample_to(agent.belief_classes(), agent.spec, truth.spec, truth.start_pose)
+    observed = agent.observed.observed
+    iou = metrics.map_iou(belief, truth.gt_map)
+    return {
+        "map_accuracy_m2": metrics.map_accuracy(belief, truth.gt_map, cell),
+        "iou_occupied": 100 * iou.occupied,
+        "iou_free": 100 * iou.free,
+        "iou_mean": 100 * iou.mean,
+        "coverage_m2": metrics.coverage(observed, agent.spec.cell_area),
+        "coverage_percent": metrics.coverage_percent(observed, reference, agent.spec.cell_area, cell),
+    }
+
+
+def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None = None, agent: Agent | None = None,
+                on_step=None) -> dict:
+    """Run one episode; returns a flat dict of metrics (and a `snapshots` dict per snapshot step)."""
+    env = env or UpenEnv(config, task)
+    agent = agent or Agent(config, task)
+    steps = config.eval.steps
+    env.max_steps = steps
+    started = time.perf_counter()
+    obs, _ = env.reset(seed=config.seed, options={"episode": episode})
+    truth = env.ground_truth()
+    agent.reset()
+    reference = reachable_free(truth)
+    start = truth.start_pose
+    true_rel = [np.zeros(3)]
+    snapshots, stopped = {}, False
+    wanted = sorted({s for s in config.eval.snapshots if s <= steps} | {steps})
+    every = config.eval.curve_every
+    curve = {"step": [], "coverage_m2": [], "map_accuracy_m2": [], "iou_mean": []}
+    for t in range(1, steps + 1):
+        action = agent.act(obs, gt_pose=between(start, env.ground_truth().pose))
+        obs, _, terminated, truncated, _ = env.step(action)
+        true_rel.append(between(start, env.ground_truth().pose))
+        if on_step is not None:
+            on_step(t, agent, env)
+        if t in wanted:
+            snapshots[t] = map_snapshot(agent, env.ground_truth(), reference)
+        if every and t % every == 0:
+            snap = snapshots.get(t) or map_snapshot(agent, env.ground_truth(), reference)
+            curve["step"].append(t)
+            for k in ("coverage_m2", "map_accuracy_m2", "iou_mean"):
+                curve[k].append(snap[k])
+        if terminated:
+            stopped = action == Action.STOP
+            break
+        if truncated:
+            break
+    truth = env.ground_truth()
+    if truth.steps not in snapshots:
+        snapshots[truth.steps] = map_snapshot(agent, truth, reference)
+    # The agent's last estimate corresponds to the pose before its last action: compare like with like.
+    estimated = np.array(agent.trajectory)
+    true = np.array(true_rel[: len(estimated)])
+    result = {
+        "episode_id": episode.episode_id,
+        "scene": episode.scene,
+        "task": task,
+        "method": config.policy.method,
+        "planner": config.planner.name,
+        "slam_mode": config.slam.mode,
+        "steps": truth.steps,
+        "collisions": truth.collisions,
+        "path_length": truth.path_length,
+        "ate": metrics.ate(estimated, true),
+        "final_heading_error_deg": metrics.heading_error_deg(estimated[-1, 2], true[-1, 2]),
+        "plans": agent.plans_made,
+        "plan_failures": agent.plan_failures,
+        "wall_time_s": time.perf_counter() - started,
+        "ms_per_step": 1e3 * (time.perf_counter() - started) / max(truth.steps, 1),
+        "snapshots": {str(k): v for k, v in sorted(snapshots.items())},
+        "curve": curve,
+        "stage_ms": {k: float(np.median(v)) for k, v in agent.timer.stages.items() if v},
+    }
+    final = snapshots[max(snapshots)]
+    result.update({f"final_{k}": v for k, v in final.items()})
+    if task == "pointnav":
+        d0 = float(episode.geodesic_distance)
+        d_final = truth.geodesic_to_goal if np.isfinite(truth.geodesic_to_goal) else d0
+        s = metrics.success(stopped, d_final, config.policy.success_radius)
+        result.update({
+            "success": s,
+            "spl": metrics.spl(s, d0, truth.path_length),
+            "soft_spl": metrics.soft_spl(d_final, d0, truth.path_length),
+            "distance_to_goal": d_final,
+            "geodesic_distance": d0,
+            "called_stop": stopped,
+        })
+    return result
+
+
+# -- jobs for the runner: plain dicts in, plain dicts out, so any backend can carry them ----------
+_CACHE: dict = {}
+
+
+def episode_job(config_dict: dict, job: dict) -> dict:
+    """Run the episode described by `job` (a runner job) under `config_dict` in this process."""
+    from upen_pipeline.sim.episodes import episode_from_dict
+
+    config = Config.model_validate(config_dict)
+    task = config.eval.task
+    key = (config.model_dump_json(), task)
+    if _CACHE.get("key") != key:  # one env (scene cache) and one agent (weights) per worker and config
+        _CACHE.clear()
+        _CACHE.update(key=key, env=UpenEnv(config, task), agent=Agent(config, task))
+    env, agent = _CACHE["env"], _CACHE["agent"]
+    episode = episode_from_dict(job["episode"])
+    on_step, frames = None, None
+    if job.get("video"):
+        from upen_pipeline.viz import VideoRecorder
+
+        frames = VideoRecorder(job["video"], every=int(job.get("video_every", 5)))
+        on_step = frames.on_step
+    result = run_episode(config, task, episode, env=env, agent=agent, on_step=on_step)
+    if frames is not None:
+        result["video"] = frames.close(agent, env)
+    if job.get("viz"):
+        from upen_pipeline.viz import episode_figure
+
+        result["figure"] = episode_figure(agent, env.ground_truth(), job["viz"])
+    return result

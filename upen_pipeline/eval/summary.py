@@ -1,0 +1,63 @@
+"""Per-run summary: mean and 95% confidence interval (Student t) of every numeric metric."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats
+
+EXPLORE_COLUMNS = ("final_coverage_m2", "final_coverage_percent", "final_map_accuracy_m2", "final_iou_mean",
+                   "ate", "ms_per_step")
+POINTNAV_COLUMNS = ("success", "spl", "soft_spl", "distance_to_goal", "ate", "ms_per_step")
+
+
+def mean_ci(values) -> dict:
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
+    if len(v) == 0:
+        return {"mean": math.nan, "ci95": math.nan, "n": 0}
+    half = float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else math.nan
+    return {"mean": float(v.mean()), "ci95": half, "n": int(len(v))}
+
+
+def _flatten(result: dict) -> dict:
+    flat = {k: v for k, v in result.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+    flat.update({k: float(v) for k, v in result.items() if isinstance(v, bool)})
+    for step, snap in (result.get("snapshots") or {}).items():
+        flat.update({f"T{step}_{k}": v for k, v in snap.items()})
+    return flat
+
+
+def summarize(results: list[dict], config, command: str = "") -> dict:
+    ok = [r for r in results if r.get("status") == "ok"]
+    flats = [_flatten(r) for r in ok]
+    keys = sorted({k for f in flats for k in f})
+    return {
+        "command": command,
+        "task": config.eval.task,
+        "method": config.policy.method,
+        "planner": config.planner.name,
+        "slam_mode": config.slam.mode,
+        "episodes": len(results),
+        "failed": len(results) - len(ok),
+        "metrics": {k: mean_ci([f.get(k) for f in flats]) for k in keys},
+    }
+
+
+def fmt(stat: dict, digits: int = 2) -> str:
+    if not stat or stat.get("n", 0) == 0:
+        return "-"
+    if math.isnan(stat["ci95"]):
+        return f"{stat['mean']:.{digits}f}"
+    return f"{stat['mean']:.{digits}f} ± {stat['ci95']:.{digits}f}"
+
+
+def format_table(summary: dict) -> str:
+    columns = POINTNAV_COLUMNS if summary["task"] == "pointnav" else EXPLORE_COLUMNS
+    m = summary["metrics"]
+    columns = [c for c in columns if c in m]
+    head = f"| method | episodes | {' | '.join(columns)} |"
+    rule = "|" + "---|" * (len(columns) + 2)
+    row = f"| {summary['method']} ({summary['planner']}, {summary['slam_mode']}) | {summary['episodes'] - summary['failed']}"
+    row += f"/{summary['episodes']} | " + " | ".join(fmt(m[c]) for c in columns) + " |"
+    return "\n".join([head, rule, row])

@@ -1,0 +1,185 @@
+"""Local controller: follow a geodesic path to the short-term goal with the discrete action set.
+
+Every step it solves a fast-marching distance field from the target over the current traversable
+map (in a window around the agent and the target, so it stays cheap), walks that field downhill to a
+waypoint a short way ahead, and turns until the waypoint is within half a turn step of the heading,
+else moves forward. Forward moves that do not move the agent mark a bump in front of it, so the next
+field routes around what the map did not show; repeated bumps trigger a backing-off turn.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import skfmm
+from scipy import ndimage
+
+from upen_pipeline.geometry import GridSpec, wrap_angle
+from upen_pipeline.sim.robot import Action
+
+_NEIGHBOURS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])
+
+
+@dataclass
+class ControllerConfig:
+    turn_rad: float = np.deg2rad(10.0)
+    forward_step: float = 0.25
+    reach_tolerance: float = 0.15
+    lookahead_cells: int = 8
+    window_margin: float = 2.0
+    stuck_motion: float = 0.03
+    bump_radius: float = 0.08
+    robot_radius: float = 0.18
+
+
+@dataclass
+class ControlOutput:
+    action: Action
+    reached: bool
+    reachable: bool
+    waypoint: np.ndarray | None = None
+
+
+class Controller:
+    def __init__(self, spec: GridSpec, config: ControllerConfig | None = None):
+        self.spec = spec
+        self.config = config or ControllerConfig()
+        self.bumps = np.zeros(spec.shape, dtype=bool)
+        self.last_action: Action | None = None
+        self.last_pose: np.ndarray | None = None
+        self.consecutive_bumps = 0
+        self._escape: list[Action] = []
+
+    def reset(self) -> None:
+        self.bumps[:] = False
+        self.last_action, self.last_pose, self.consecutive_bumps, self._escape = None, None, 0, []
+
+    def notice_motion(self, pose: np.ndarray) -> bool:
+        """Called each step with the new pose estimate; returns True when the last forward move was blocked."""
+        blocked = False
+        if self.last_action == Action.MOVE_FORWARD and self.last_pose is not None:
+            moved = float(np.hypot(*(pose[:2] - self.last_pose[:2])))
+            if moved < self.config.stuck_motion:
+                blocked = True
+                # What stopped the robot touched its body: it lies about one radius ahead.
+                ahead = self.last_pose[:2] + (self.config.robot_radius + self.config.bump_radius) * np.array(
+                    [np.cos(self.last_pose[2]), np.sin(self.last_pose[2])]
+                )
+                self._mark_bump(ahead)
+        self.consecutive_bumps = self.consecutive_bumps + 1 if blocked else 0
+        if self.consecutive_bumps >= 3:
+            # Wedged: turn away by ~90 degrees before trusting the field again.
+            side = Action.TURN_LEFT if (self.consecutive_bumps // 3) % 2 else Action.TURN_RIGHT
+            self._escape = [side] * int(round(np.pi / 2 / self.config.turn_rad))
+            self.consecutive_bumps = 0
+        self.last_pose = np.asarray(pose, dtype=float).copy()
+        return blocked
+
+    def _mark_bump(self, xy: np.ndarray) -> None:
+        rc = self.spec.world_to_cell(xy)
+        r = max(1, int(np.ceil(self.config.bump_radius / self.spec.resolution)))
+        rows = slice(max(rc[0] - r, 0), min(rc[0] + r + 1, self.spec.shape[0]))
+        cols = slice(max(rc[1] - r, 0), min(rc[1] + r + 1, self.spec.shape[1]))
+        self.bumps[rows, cols] = True
+
+    def act(self, occupied: np.ndarray, pose: np.ndarray, target_xy: np.ndarray) -> ControlOutput:
+        """One action towards `target_xy`; `occupied` (H, W) bool is the current obstacle map."""
+        cfg = self.config
+        if self._escape:
+            return self._emit(self._escape.pop(), pose, reached=False, reachable=True)
+        target_xy = np.asarray(target_xy, dtype=float)
+        if np.hypot(*(target_xy - pose[:2])) <= cfg.reach_tolerance:
+            return ControlOutput(Action.STOP, reached=True, reachable=True)
+        waypoint = self.waypoint(occupied | self.bumps, pose, target_xy)
+        if waypoint is None:
+            return ControlOutput(Action.STOP, reached=False, reachable=False)
+        bearing = wrap_angle(np.arctan2(waypoint[1] - pose[1], waypoint[0] - pose[0]) - pose[2])
+        if abs(bearing) > cfg.turn_rad / 2:
+            action = Action.TURN_LEFT if bearing > 0 else Action.TURN_RIGHT
+        else:
+            action = Action.MOVE_FORWARD
+        out = self._emit(action, pose, reached=False, reachable=True)
+        out.waypoint = waypoint
+        return out
+
+    def _emit(self, action: Action, pose, reached: bool, reachable: bool) -> ControlOutput:
+        self.last_action = action
+        return ControlOutput(action, reached=reached, reachable=reachable)
+
+    def waypoint(self, occupied: np.ndarray, pose: np.ndarray, target_xy: np.ndarray) -> np.ndarray | None:
+        """The point `lookahead_cells` down the geodesic field from the agent, or None if unreachable.
+
+        Obstacles are inflated by the robot radius only inside the window the field needs.
+        """
+        spec, cfg = self.spec, self.config
+        agent_rc, target_rc = spec.world_to_cell(pose[:2]), spec.world_to_cell(target_xy)
+        # A small window is enough almost always; widen it when the way round leaves the window.
+        for margin_m in (cfg.window_margin, 3 * cfg.window_margin, np.inf):
+            margin = int(min(margin_m / spec.resolution, max(spec.shape)))
+            lo = np.maximum(np.minimum(agent_rc, target_rc) - margin, 0)
+            hi = np.minimum(np.maximum(agent_rc, target_rc) + margin + 1, spec.shape)
+            a, t = agent_rc - lo, target_rc - lo
+            if not (0 <= t[0] < hi[0] - lo[0] and 0 <= t[1] < hi[1] - lo[1]):
+                return None
+            window = free_space(occupied[lo[0] : hi[0], lo[1] : hi[1]], cfg.robot_radius / spec.resolution, [a, t])
+            distance = _geodesic_field(window, t, spec.resolution)
+            if np.isfinite(distance[a[0], a[1]]):
+                break
+            if np.all(lo == 0) and np.all(hi == spec.shape):
+                return None
+        else:
+            return None
+        cell = a.copy()
+        for _ in range(cfg.lookahead_cells):
+            nxt = cell + _NEIGHBOURS
+            ok = (nxt[:, 0] >= 0) & (nxt[:, 0] < window.shape[0]) & (nxt[:, 1] >= 0) & (nxt[:, 1] < window.shape[1])
+            nxt = nxt[ok]
+            values = distance[nxt[:, 0], nxt[:, 1]]
+            best = int(np.argmin(values))
+            if not values[best] < distance[cell[0], cell[1]]:
+                break
+            cell = nxt[best]
+        if np.array_equal(cell, t):
+            return target_xy
+        return spec.cell_to_world(cell + lo)
+
+
+def inflate(occupied: np.ndarray, radius_cells: float) -> np.ndarray:
+    """Obstacles grown by a disk of `radius_cells` (the configuration space of a round robot)."""
+    if not occupied.any():
+        return occupied.copy()
+    return ndimage.distance_transform_edt(~occupied) <= radius_cells
+
+
+def _disk(shape, center, radius: float) -> np.ndarray:
+    rr, cc = np.ogrid[: shape[0], : shape[1]]
+    return (rr - center[0]) ** 2 + (cc - center[1]) ** 2 <= radius**2
+
+
+def free_space(occupied: np.ndarray, radius_cells: float, release=()) -> np.ndarray:
+    """Traversable cells: not within the robot radius of an obstacle.
+
+    Around each cell in `release` (the agent, which the map may show inside an obstacle's margin,
+    and targets such as frontiers, which lie on it) the margin is dropped but obstacles stay.
+    """
+    free = ~inflate(occupied, radius_cells)
+    for rc in release:
+        free[_disk(free.shape, rc, radius_cells + 1.0) & ~occupied] = True
+        free[rc[0], rc[1]] = True
+    return free
+
+
+def _geodesic_field(traversable: np.ndarray, target_rc, resolution: float) -> np.ndarray:
+    """Fast-marching distance (m) from the target over traversable cells; inf where unreachable."""
+    phi = np.ones(traversable.shape)
+    phi[target_rc[0], target_rc[1]] = -1.0
+    labels, _ = ndimage.label(traversable)
+    reachable = labels == labels[target_rc[0], target_rc[1]]
+    out = np.full(traversable.shape, np.inf)
+    if reachable.sum() < 2:
+        return out
+    field = skfmm.distance(np.ma.MaskedArray(phi, ~reachable), dx=resolution)
+    out[reachable] = np.ma.filled(field, np.inf)[reachable] + resolution / 2
+    out[target_rc[0], target_rc[1]] = 0.0
+    return out

@@ -1,0 +1,106 @@
+"""Frontier-based exploration (Yamauchi 1997) on the agent's own observed map, never the GT.
+
+Frontiers are free cells next to unknown cells, grouped 8-connected. The goal is the frontier
+reachable by the shortest geodesic over the traversable map; frontiers the controller could not
+reach are blacklisted so the agent does not keep returning to them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import skfmm
+from scipy import ndimage
+
+from upen_pipeline.geometry import GridSpec
+from upen_pipeline.policies.controller import free_space
+from upen_pipeline.policies.plan import Plan
+
+UNKNOWN, OCCUPIED, FREE = 0, 1, 2
+
+
+@dataclass
+class FrontierConfig:
+    min_cluster_cells: int = 8
+    min_distance: float = 1.0  # prefer frontiers at least this far (m), as ROS frontier_exploration
+    blacklist_radius: float = 0.5
+
+
+def frontier_clusters(classes: np.ndarray, min_cells: int) -> list[np.ndarray]:
+    """(K_i, 2) cell arrays of frontier clusters: free cells with an unknown 4-neighbour."""
+    free, unknown = classes == FREE, classes == UNKNOWN
+    cross = ndimage.generate_binary_structure(2, 1)
+    frontier = free & ndimage.binary_dilation(unknown, structure=cross)
+    labels, n = ndimage.label(frontier, structure=np.ones((3, 3)))
+    if n == 0:
+        return []
+    cells = np.argwhere(labels > 0)
+    order = np.argsort(labels[cells[:, 0], cells[:, 1]], kind="stable")
+    cells = cells[order]
+    counts = np.bincount(labels[cells[:, 0], cells[:, 1]])[1:]
+    groups = np.split(cells, np.cumsum(counts)[:-1])
+    return [g for g in groups if len(g) >= min_cells]
+
+
+@dataclass
+class FrontierPolicy:
+    spec: GridSpec
+    config: FrontierConfig = field(default_factory=FrontierConfig)
+    blacklist: list[np.ndarray] = field(default_factory=list)
+
+    def reset(self) -> None:
+        self.blacklist = []
+
+    def mark_unreachable(self, xy: np.ndarray) -> None:
+        self.blacklist.append(np.asarray(xy, dtype=float))
+
+    def plan(self, classes: np.ndarray, occupied: np.ndarray, pose: np.ndarray, spec: GridSpec | None = None,
+             robot_radius: float = 0.18) -> Plan | None:
+        """Nearest reachable frontier; `classes`/`occupied` may be a window of the map described by `spec`."""
+        spec = spec or self.spec
+        clusters = frontier_clusters(classes, self.config.min_cluster_cells)
+        if not clusters:
+            return None
+        agent_rc = np.clip(spec.world_to_cell(pose[:2]), 0, np.array(classes.shape) - 1)
+        traversable = free_space(occupied, robot_radius / spec.resolution, [agent_rc])
+        distance = _distance_from(traversable, agent_rc, spec.resolution)
+        best, best_cost, fallback, fallback_cost = None, np.inf, None, np.inf
+        for cells in clusters:
+            d = distance[cells[:, 0], cells[:, 1]]
+            keep = np.isfinite(d)
+            if self.blacklist and keep.any():
+                xy = spec.cell_to_world(cells)
+                for b in self.blacklist:
+                    keep &= np.hypot(*(xy - b).T) >= self.config.blacklist_radius
+            if not keep.any():
+                continue
+            d = np.where(keep, d, np.inf)
+            i = int(np.argmin(d))
+            if d[i] < fallback_cost:
+                fallback, fallback_cost = spec.cell_to_world(cells[i]), d[i]
+            far = np.where(d >= self.config.min_distance, d, np.inf)
+            j = int(np.argmin(far))
+            if far[j] < best_cost:  # nearest frontier cell that is worth the trip
+                best, best_cost = spec.cell_to_world(cells[j]), far[j]
+        goal = best if best is not None else fallback
+        if goal is None:
+            return None
+        return Plan(stg=goal, path=np.array([pose[:2], goal]), candidates=[], scores=[], reason="frontier")
+
+
+def _distance_from(traversable: np.ndarray, source_rc, resolution: float) -> np.ndarray:
+    """Geodesic distance (m) from a cell over traversable cells (the source may sit in an inflated margin)."""
+    grid = traversable
+    r, c = source_rc
+    labels, _ = ndimage.label(grid)
+    reachable = labels == labels[r, c]
+    phi = np.ones(grid.shape)
+    phi[r, c] = -1.0
+    out = np.full(grid.shape, np.inf)
+    if reachable.sum() < 2:
+        return out
+    field_ = skfmm.distance(np.ma.MaskedArray(phi, ~reachable), dx=resolution)
+    out[reachable] = np.ma.filled(field_, np.inf)[reachable]
+    # Frontier cells sit on free cells that the inflation may have removed: reach them from a neighbour.
+    return ndimage.grey_erosion(out, size=(5, 5))

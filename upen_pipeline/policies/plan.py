@@ -1,0 +1,16 @@
+"""What a policy returns when it plans: the short-term goal and the candidates it weighed."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Plan:
+    stg: np.ndarray  # short-term goal (x, y) in the agent's map frame
+    path: np.ndarray  # (N, 2) chosen path from the agent towards the stg
+    candidates: list[np.ndarray] = field(default_factory=list)
+    scores: list[float] = field(default_factory=list)
+    reason: str = ""

@@ -1,0 +1,107 @@
+"""UPEN's path-selection objectives (paper section III-B, III-C) over OMPL candidate paths.
+
+Exploration: candidates are goal-free branches of bounded length from the agent; the chosen one has
+the highest MEAN epistemic uncertainty (variance across ensemble members of P(occupied)) over the
+cells it passes through (paper Eq. 1; the authors' code sums it, which favours long branches).
+
+Point-goal: candidates are independent solves to the goal; for each candidate and member i,
+p_i = max P_i(occupied) over the path's cells; with mu, sigma over members and d the path length
+divided by `length_norm`, the chosen path minimises mu - a1 * sigma + a2 * d. The variants are
+configuration only: upen-occ (a1 = a2 = 0) and upen-greedy (a1 = 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planners import GridPlanningSpace, exploration_branches, path_cells, path_length, paths_to_goal
+from planners import point_at_distance
+from upen_pipeline.geometry import GridSpec
+from upen_pipeline.policies.plan import Plan
+
+
+@dataclass
+class UpenParams:
+    a1: float = 0.1
+    a2: float = 0.5
+    candidates: int = 10
+    planner: str = "RRT"
+    branch_length: float = 2.5
+    stg_distance: float = 2.5
+    length_norm: float = 25.0  # the authors' "pseudo max length": 100 nodes of 0.25 m
+    range_m: float = 0.25
+    goal_bias: float = 0.2
+    max_iterations: int = 2500
+    time_limit: float = 0.5
+
+
+def params_for(method: str, a1: float, a2: float, **kwargs) -> UpenParams:
+    """The three point-goal variants differ only in their weights."""
+    if method == "upen-occ":
+        a1, a2 = 0.0, 0.0
+    elif method == "upen-greedy":
+        a1 = 0.0
+    return UpenParams(a1=a1, a2=a2, **kwargs)
+
+
+def mean_along(values: np.ndarray, path: np.ndarray, spec: GridSpec) -> float:
+    cells = path_cells(path, spec.origin_xy, spec.resolution, spec.shape)
+    return float(values[cells[:, 0], cells[:, 1]].mean()) if len(cells) else 0.0
+
+
+def ucb_scores(member_occupancy: np.ndarray, paths: list[np.ndarray], spec: GridSpec, p: UpenParams):
+    """mu - a1*sigma + a2*d per path (lower is better), with its parts for reporting."""
+    scores, parts = [], []
+    for path in paths:
+        cells = path_cells(path, spec.origin_xy, spec.resolution, spec.shape)
+        per_member = member_occupancy[:, cells[:, 0], cells[:, 1]].max(axis=1)
+        mu = float(per_member.mean())
+        sigma = float(per_member.std(ddof=1)) if len(per_member) > 1 else 0.0
+        d = path_length(path) / p.length_norm
+        scores.append(mu - p.a1 * sigma + p.a2 * d)
+        parts.append((mu, sigma, d))
+    return scores, parts
+
+
+class UpenPolicy:
+    def __init__(self, spec: GridSpec, params: UpenParams, robot_radius: float, occupied_threshold: float = 0.5):
+        self.spec, self.params = spec, params
+        self.robot_radius, self.occupied_threshold = robot_radius, occupied_threshold
+        self.calls = 0
+
+    def _space(self, occupancy: np.ndarray, unknown: np.ndarray) -> GridPlanningSpace:
+        return GridPlanningSpace(
+            occupancy, self.spec.origin_xy, self.spec.resolution, self.robot_radius,
+            occupied_threshold=self.occupied_threshold, unknown=unknown, unknown_is_free=True,
+        )
+
+    def explore(self, occupancy, unknown, variance, pose, seed: int) -> Plan | None:
+        p = self.params
+        space = self._space(occupancy, unknown)
+        branches = exploration_branches(space, pose[:2], k=p.candidates, max_length=p.branch_length, seed=seed)
+        self.calls += 1
+        if not branches:
+            return None
+        scores = [mean_along(variance, b, self.spec) for b in branches]
+        best = int(np.argmax(scores))
+        if not scores[best] > 0.0:
+            return None  # nothing uncertain nearby: the caller falls back to frontiers
+        return Plan(stg=branches[best][-1], path=branches[best], candidates=branches, scores=scores,
+                    reason="max mean uncertainty")
+
+    def pointnav(self, occupancy, unknown, member_occupancy, pose, goal_xy, seed: int) -> Plan | None:
+        p = self.params
+        space = self._space(occupancy, unknown)
+        paths = paths_to_goal(space, pose[:2], goal_xy, k=p.candidates, planner=p.planner, seed=seed,
+                              max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
+                              goal_bias=p.goal_bias)
+        paths = [c.path for c in paths]
+        self.calls += 1
+        if not paths:
+            return None
+        scores, _ = ucb_scores(member_occupancy, paths, self.spec, p)
+        best = int(np.argmin(scores))
+        stg = point_at_distance(paths[best], p.stg_distance)
+        return Plan(stg=stg, path=paths[best], candidates=paths, scores=scores, reason="ucb")
