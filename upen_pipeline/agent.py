@@ -106,10 +106,12 @@ class Agent:
         t = self.timer.add("localization", t)
         self.controller.notice_motion(self.pose)
 
-        ego = self.projector.project(depth)
+        # Points are binned straight into map cells: no resampling of a rotated egocentric grid.
+        seen = self.projector.project_to_map(depth, self.pose, self.spec)
         t = self.timer.add("projection", t)
-        rows, cols = self.observed.update(ego.probs, ego.observed, self.pose)
-        self.occupied[rows, cols] = self.observed.classes((rows, cols)) == 1
+        if seen.observed.any():
+            rows, cols = self.observed.fuse_window(seen.rows, seen.cols, seen.probs, seen.observed)
+            self.occupied[rows, cols] = self.observed.classes((rows, cols)) == 1
         t = self.timer.add("fusion", t)
 
         if self.uses_prediction and self.steps % self.config.predictor.predict_every == 0:
@@ -117,6 +119,9 @@ class Agent:
             self.maps.update(self.ensemble.predict(crop), self.pose)
             t = self.timer.add("prediction", t)
 
+        if self._reached_frontier():
+            self.frontier.mark_unreachable(self.plan.stg)
+            self.plan = None
         if self._needs_plan():
             self.plan = self._make_plan()
             self.since_plan = 0
@@ -147,6 +152,10 @@ class Agent:
         if self.plan is None or self.since_plan >= self._replan_every():
             return True
         return bool(np.hypot(*(self.plan.stg - self.pose[:2])) < 0.25)
+
+    def _reached_frontier(self) -> bool:
+        return (self.plan is not None and self.plan.reason == "frontier"
+                and bool(np.hypot(*(self.plan.stg - self.pose[:2])) < 0.3))
 
     def _seed(self) -> int:
         return int(self.config.seed * 100_003 + self.plans_made)
@@ -213,7 +222,9 @@ class Agent:
         out = self.controller.act(self.occupied, self.pose, target)
         if out.action == Action.STOP:
             # Reached (or cannot reach) a short-term goal: never STOP an episode here; replan now.
-            if not out.reachable and self.task == "explore":
+            if self.task == "explore" and self.plan.reason == "frontier":
+                # Unreachable, or reached yet still a frontier (cells under and beside the robot are
+                # never in view): either way, going there again would not reveal anything.
                 self.frontier.mark_unreachable(target)
             self.plan = self._make_plan()
             self.since_plan = 0

@@ -116,8 +116,8 @@ class PolicyConfig(_Section):
 
 class SlamConfig(_Section):
     mode: Literal["gt", "odometry", "slam"] = "gt"
-    voxel: float = Field(0.05, gt=0.0)
-    min_fitness: float = Field(0.5, ge=0.0, le=1.0)
+    voxel: float = Field(0.1, gt=0.0)
+    min_fitness: float = Field(0.45, ge=0.0, le=1.0)
     keyframe_distance: float = Field(0.5, gt=0.0)
     keyframe_angle_deg: float = Field(15.0, gt=0.0)
     loop_radius: float = Field(1.0, gt=0.0)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from upen_pipeline.camera import intrinsics
 from upen_pipeline.config import Config
 from upen_pipeline.geometry import compose
 
@@ -45,9 +46,10 @@ class SlamPose:
     name = "slam"
 
     def __init__(self, config: Config):
-        from slam import SlamFrontend, frontend_config
+        from slam import SlamFrontend
 
-        self.frontend = SlamFrontend(frontend_config(config))
+        s = config.sensor
+        self.frontend = SlamFrontend(intrinsics(s.width, s.height, s.hfov_deg), slam_config(config))
         self.last = None
 
     def reset(self) -> np.ndarray:
@@ -59,6 +61,24 @@ class SlamPose:
         self.last = self.frontend.step(np.asarray(odometry, dtype=float), depth, action)
         self.pose = np.asarray(self.last.pose, dtype=float)
         return self.pose
+
+
+def slam_config(config: Config):
+    """The slam/ library's parameters from the pipeline config (slam/ never reads our config)."""
+    from dataclasses import replace
+
+    from slam import IcpConfig, SlamConfig
+
+    c = config.slam
+    return SlamConfig(
+        camera_height=config.sensor.camera_height,
+        max_depth=min(6.0, config.sensor.max_depth),
+        voxel=c.voxel,
+        icp=replace(IcpConfig(), min_fitness=c.min_fitness),
+        keyframe_distance=c.keyframe_distance,
+        keyframe_angle=np.deg2rad(c.keyframe_angle_deg),
+        loop_radius=c.loop_radius,
+    )
 
 
 def get_localization(config: Config):

@@ -22,7 +22,7 @@ UNKNOWN, OCCUPIED, FREE = 0, 1, 2
 
 @dataclass
 class FrontierConfig:
-    min_cluster_cells: int = 8
+    min_cluster_cells: int = 12
     min_distance: float = 1.0  # prefer frontiers at least this far (m), as ROS frontier_exploration
     blacklist_radius: float = 0.5
 
