@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	@test -x $(PY) || python3.11 -m venv .venv
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -m pip install -q -e '.[dev,distributed]'
 	@touch $(STAMP)
 
 test: setup
@@ -22,10 +22,10 @@ test-slow: setup
 	$(PY) -m pytest -q -m slow
 
 explore: setup
-	$(PY) -m upen_pipeline.run --task explore --scenes test --episodes 2 --steps 200 --seed $(SEED) --out runs/explore
+	$(PY) -m upen_pipeline.run --task explore --method upen --scenes test --episodes 2 --steps 300 --seed $(SEED) --out runs/explore --viz
 
 pointnav: setup
-	$(PY) -m upen_pipeline.run --task pointnav --scenes test --episodes 2 --seed $(SEED) --out runs/pointnav
+	$(PY) -m upen_pipeline.run --task pointnav --method upen --scenes test --episodes 2 --seed $(SEED) --out runs/pointnav --viz
 
 eval: setup
 	$(PY) -m upen_pipeline.eval.suite --out runs/eval

@@ -37,7 +37,7 @@ def read_results(path: Path) -> list[dict]:
 def _safe_call(fn: EpisodeFn, config: dict, job: dict) -> dict:
     try:
         return {"key": job["key"], "status": "ok", **fn(config, job)}
-    except Exception as e:  # one broken episode must not end the evaluation
+    except Exception as e:  # noqa: BLE001 (one broken episode must not end the evaluation)
         return {"key": job["key"], "status": "error", "error": f"{type(e).__name__}: {e}",
                 "traceback": traceback.format_exc(limit=5)}
 
@@ -117,7 +117,7 @@ def _run_process_pool(fn, config, todo, workers, record) -> None:
                 job = pending.pop(future)
                 try:
                     record(future.result())
-                except Exception as e:  # a worker died (killed, out of memory): record, go on
+                except Exception as e:  # noqa: BLE001 (a worker died: record it, go on)
                     record({"key": job["key"], "status": "error", "error": f"worker failed: {e}"})
 
 
@@ -139,7 +139,7 @@ def _run_ray(fn, config, todo, workers, address, record) -> None:
                 job = pending.pop(ref)
                 try:
                     record(ray.get(ref))
-                except Exception as e:
+                except Exception as e:  # noqa: BLE001 (a lost task is recorded, the run goes on)
                     record({"key": job["key"], "status": "error", "error": f"ray task failed: {e}"})
     finally:
         if started_here:

@@ -56,9 +56,13 @@ def _number(path: Path, key: str, value, lo: float | None = None, hi: float | No
 
 
 def read_ros_map(path: str | Path) -> tuple[np.ndarray, GridSpec]:
-    """(grid, spec) of a ROS map with map_server semantics: p = (255 - v) / 255 (v / 255 with negate); occupied p > occupied_thresh,
-    free p < free_thresh, else unknown. Image row 0 is the top of the map (largest y); `origin` is
-    the pose of the lower-left pixel. Yaw must be a multiple of 90 degrees (scenes are axis-aligned).
+    """(grid, spec) of a ROS map, with map_server's semantics.
+
+    The pixel value v is the mean of its colour channels; p = (255 - v) / 255, or v / 255 with
+    `negate`; occupied if p > occupied_thresh, free if p < free_thresh, else unknown (in 'scale' mode
+    the partial cells between the thresholds also count as unknown; in 'raw' mode v is the occupancy
+    value itself, 0..100). Image row 0 is the top of the map (the largest y) and `origin` is the pose
+    of the lower-left pixel; its yaw must be a multiple of 90 degrees (scenes are axis-aligned).
     """
     path = Path(path)
     if not path.is_file():

@@ -2,7 +2,8 @@
 
 Rays go through pixel centres (u + 0.5, v + 0.5) with camera-frame directions K^-1 [u+0.5, v+0.5, 1];
 their z component is 1, so the hit distance Open3D returns is already z-depth. The camera-frame
-directions are computed once; each frame only rotates them into the world and casts.
+directions are computed once; a frame rotates them into the world (a tiled copy and one add, as they
+are separable in pixel column and row), casts, and clips to the sensor range.
 """
 
 from __future__ import annotations
@@ -57,12 +58,10 @@ class DepthRenderer:
             o3d.core.Tensor(np.ascontiguousarray(triangles, dtype=np.uint32)),
         )
         self.num_triangles = len(triangles)
-        # Per-axis contiguous copies of the camera-frame directions, and a scratch column.
-        self._dirs_cam = np.ascontiguousarray(
-            camera_ray_directions(sensor.width, sensor.height, self.K).T, dtype=np.float32
-        )
-        self._scratch = np.empty(self._dirs_cam.shape[1], dtype=np.float32)
-        self._rays = np.empty((self._dirs_cam.shape[1], 6), dtype=np.float32)
+        # Camera-frame directions are (x(u), y(v), 1): separable in the pixel column and row.
+        self._x_of_u = (np.arange(sensor.width) + 0.5 - self.K[0, 2]) / self.K[0, 0]
+        self._y_of_v = (np.arange(sensor.height) + 0.5 - self.K[1, 2]) / self.K[1, 1]
+        self._rays = np.empty((sensor.height, sensor.width, 6), dtype=np.float32)
         self._rays_tensor = o3d.core.Tensor.from_numpy(self._rays)  # shares memory with self._rays
         self.rng = np.random.default_rng(seed)
 
@@ -79,36 +78,43 @@ class DepthRenderer:
         pose = np.asarray(pose, dtype=float)
         if pose.shape != (3,) or not np.all(np.isfinite(pose)):
             raise ValueError(f"render pose must be three finite numbers (x, y, yaw), got {pose.tolist()}")
-        T = self.camera_pose(pose)
-        self._rays[:, :3] = T[:3, 3]
-        self._rotate_directions(T[:3, :3])
-        t_hit = self._raycast.cast_rays(self._rays_tensor)["t_hit"].numpy()
-        depth = t_hit.reshape(self.sensor.height, self.sensor.width).copy()
-        depth[~np.isfinite(depth) | (depth < self.sensor.min_depth) | (depth > self.sensor.max_depth)] = 0.0
-        if self.sensor.depth_noise:
-            s = self.sensor
+        self._fill_rays(self.camera_pose(pose))
+        depth = self._to_depth(self._raycast.cast_rays(self._rays_tensor)["t_hit"])
+        s = self.sensor
+        if s.depth_noise:
             depth = add_depth_noise(
                 depth, s.depth_noise_sigma_at_1m, s.depth_dropout, self.rng, s.min_depth, s.max_depth
             )
         return depth
 
-    def _rotate_directions(self, R: np.ndarray) -> None:
-        """rays[:, 3:] = R @ d for every camera-frame direction d.
+    def _to_depth(self, t_hit: o3d.core.Tensor) -> np.ndarray:
+        """Hit distances -> (H, W) depth, 0 where nothing was hit or the hit is out of range."""
+        depth = t_hit.numpy().reshape(self.sensor.height, self.sensor.width).copy()
+        depth[~np.isfinite(depth) | (depth < self.sensor.min_depth) | (depth > self.sensor.max_depth)] = 0.0
+        return depth
 
-        Element-wise on contiguous columns rather than a BLAS matmul: multithreaded BLAS on a
-        (65536 x 3) @ (3 x 3) product stalls for tens of ms when the cores are busy. Zero entries of
-        R (a level camera has three) are skipped.
+    def _fill_rays(self, T: np.ndarray) -> None:
+        """rays[v, u] = (origin, R @ (x(u), y(v), 1)) for the camera pose T.
+
+        R @ d = (R[:, 0] x(u) + R[:, 2]) + R[:, 1] y(v): the per-column part is tiled over the rows in
+        one contiguous copy, then the per-row part is added to the components it touches (only z for
+        a level camera). About 0.1 ms for 256 x 256, against 0.5 ms for `create_rays_pinhole` and
+        0.5 ms (or tens of ms through a multithreaded BLAS on busy cores) for a (H*W, 3) @ R.T product.
         """
-        for i in range(3):
-            column = self._rays[:, 3 + i]
-            terms = [(np.float32(R[i, j]), self._dirs_cam[j]) for j in range(3) if R[i, j] != 0.0]
-            if not terms:
-                column[:] = 0.0
-                continue
-            np.multiply(terms[0][1], terms[0][0], out=self._scratch)
-            for coefficient, direction in terms[1:]:
-                self._scratch += coefficient * direction
-            column[:] = self._scratch
+        R, t = T[:3, :3], T[:3, 3]
+        h, w = self.sensor.height, self.sensor.width
+        per_column = np.empty((w, 6), dtype=np.float32)
+        per_column[:, :3] = t
+        per_column[:, 3:] = self._x_of_u[:, None] * R[:, 0] + R[:, 2]
+        np.copyto(self._rays.reshape(h, w * 6), per_column.reshape(1, w * 6))
+        for k in range(3):
+            if R[k, 1] != 0.0:
+                self._rays[:, :, 3 + k] += (self._y_of_v * R[k, 1]).astype(np.float32)[:, None]
+
+    def rays(self, pose) -> np.ndarray:
+        """(H, W, 6) world rays (origin, direction with camera-z = 1) that `render` casts for `pose`."""
+        self._fill_rays(self.camera_pose(pose))
+        return self._rays.copy()
 
     def render_pinhole(self, pose) -> np.ndarray:
         """The same depth through Open3D's `create_rays_pinhole` (kept to cross-check and time `render`)."""
@@ -116,6 +122,4 @@ class DepthRenderer:
         rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(
             o3d.core.Tensor(self.K), o3d.core.Tensor(np.linalg.inv(T)), self.sensor.width, self.sensor.height
         )
-        depth = self._raycast.cast_rays(rays)["t_hit"].numpy().copy()
-        depth[~np.isfinite(depth) | (depth < self.sensor.min_depth) | (depth > self.sensor.max_depth)] = 0.0
-        return depth
+        return self._to_depth(self._raycast.cast_rays(rays)["t_hit"])
