@@ -66,12 +66,7 @@ def test_fbe_leaves_the_first_room():
 def test_direct_point_goal_reaches_the_other_room_and_stops():
     cfg = load_config("pointnav", SMALL + ["policy.method=direct", "eval.steps=200"])
     env = UpenEnv(cfg, "pointnav", scenes=SCENES)
-    geo = env  # the episode's geodesic must be right: take it from the scene
-    env.reset(options={"scene": "two-rooms"})
-    nav = geo.ground_truth().navigable
-    start, goal = (1.5, 2.5, 0.0), (6.5, 1.5)
-    d0 = nav.geodesic_distance(start[:2], goal)
-    episode = PointNavEpisode("0", "two-rooms", start, goal, d0, float(np.hypot(5.0, 1.0)), d0 / np.hypot(5.0, 1.0), "easy")
+    episode = pointnav_episode(env)
     r = run_episode(cfg, "pointnav", episode, env=env, agent=Agent(cfg, "pointnav"))
     assert r["called_stop"] and r["success"] == 1.0
     assert r["distance_to_goal"] <= 0.2
@@ -89,3 +84,26 @@ def test_methods_must_fit_the_task():
         Agent(config("policy.method=direct"), "explore")
     with pytest.raises(ValueError, match="exploration method"):
         Agent(load_config("pointnav", SMALL + ["policy.method=fbe"]), "pointnav")
+
+
+def pointnav_episode(env, start=(1.5, 2.5, 0.0), goal=(6.5, 1.5)):
+    env.reset(options={"scene": "two-rooms"})
+    d0 = env.ground_truth().navigable.geodesic_distance(start[:2], goal)
+    euclid = float(np.hypot(goal[0] - start[0], goal[1] - start[1]))
+    return PointNavEpisode("0", "two-rooms", start, goal, d0, euclid, d0 / euclid, "easy")
+
+
+@pytest.mark.parametrize("planner", ["RRT", "RRTstar", "InformedRRTstar", "BITstar", "FMT"])
+def test_any_planner_runs_exploration_and_point_goal_end_to_end(planner):
+    extra = [f"planner.name={planner}", "eval.steps=25", "policy.replan_every_explore=10",
+             "policy.replan_every_pointnav=10", "planner.time_limit=0.2"]
+    cfg = config("policy.method=upen", *extra)
+    env = UpenEnv(cfg, "explore", scenes=SCENES)
+    ensemble = untrained_ensemble(cfg)
+    r = run_episode(cfg, "explore", ExploreEpisode("0", "two-rooms", (1.5, 2.5, 0.0)), env=env,
+                    agent=Agent(cfg, "explore", ensemble=ensemble))
+    assert r["steps"] == 25 and r["plans"] >= 2 and r["final_coverage_m2"] > 2.0
+    cfg = load_config("pointnav", SMALL + ["policy.method=upen", *extra])
+    env = UpenEnv(cfg, "pointnav", scenes=SCENES)
+    r = run_episode(cfg, "pointnav", pointnav_episode(env), env=env, agent=Agent(cfg, "pointnav", ensemble=ensemble))
+    assert r["plans"] >= 2 and r["soft_spl"] > 0.0  # it made progress towards the goal

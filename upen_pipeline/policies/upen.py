@@ -16,8 +16,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planners import GridPlanningSpace, exploration_branches, path_cells, path_length, paths_to_goal
-from planners import point_at_distance
+from planners import (
+    GridPlanningSpace,
+    exploration_branches,
+    path_cells,
+    path_length,
+    paths_to_goal,
+    point_at_distance,
+)
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.policies.plan import Plan
 
@@ -65,6 +71,14 @@ def ucb_scores(member_occupancy: np.ndarray, paths: list[np.ndarray], spec: Grid
     return scores, parts
 
 
+def _cut(path: np.ndarray, length: float) -> np.ndarray:
+    """The first `length` metres of a polyline."""
+    steps = np.hypot(*np.diff(path, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(steps)])
+    keep = path[s < length]
+    return np.vstack([keep, point_at_distance(path, length)])
+
+
 class UpenPolicy:
     def __init__(self, spec: GridSpec, params: UpenParams, robot_radius: float, occupied_threshold: float = 0.5):
         self.spec, self.params = spec, params
@@ -80,8 +94,14 @@ class UpenPolicy:
     def explore(self, occupancy, unknown, variance, pose, seed: int) -> Plan | None:
         p = self.params
         space = self._space(occupancy, unknown)
-        branches = exploration_branches(space, pose[:2], k=p.candidates, max_length=p.branch_length, seed=seed)
         self.calls += 1
+        try:
+            branches = exploration_branches(space, pose[:2], k=p.candidates, max_length=p.branch_length, seed=seed,
+                                            planner=p.planner)
+        except ValueError as e:
+            if "does not grow a single tree" not in str(e):
+                raise
+            branches = self._ring_branches(space, pose, seed)
         if not branches:
             return None
         scores = [mean_along(variance, b, self.spec) for b in branches]
@@ -90,6 +110,34 @@ class UpenPolicy:
             return None  # nothing uncertain nearby: the caller falls back to frontiers
         return Plan(stg=branches[best][-1], path=branches[best], candidates=branches, scores=scores,
                     reason="max mean uncertainty")
+
+    def _ring_branches(self, space: GridPlanningSpace, pose, seed: int) -> list[np.ndarray]:
+        """Goal-free candidates for planners that do not grow one tree from the agent (bidirectional,
+        batch): paths to spread-out valid goals in the ring [0.6, 1] x branch_length, cut at that length."""
+        p = self.params
+        rng = np.random.default_rng(seed)
+        angles = rng.uniform(-np.pi, np.pi, 8 * p.candidates)
+        radii = p.branch_length * rng.uniform(0.6, 1.0, angles.size)
+        goals = pose[:2] + radii[:, None] * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        inside = (goals >= space.low).all(axis=1) & (goals <= space.high).all(axis=1)
+        goals = goals[inside]
+        goals = goals[space.is_valid(goals)] if len(goals) else goals
+        chosen: list[np.ndarray] = []
+        for g in goals:  # greedy spread: keep goals at least a third of the ring apart
+            if all(np.hypot(*(g - c)) > p.branch_length / 3 for c in chosen):
+                chosen.append(g)
+            if len(chosen) == p.candidates:
+                break
+        branches = []
+        for i, goal in enumerate(chosen):
+            found = paths_to_goal(space, pose[:2], goal, k=1, planner=p.planner, seed=seed + i,
+                                  max_iterations=p.max_iterations, time_limit=p.time_limit)
+            if found:
+                path = found[0].path
+                if path_length(path) > p.branch_length:
+                    path = _cut(path, p.branch_length)
+                branches.append(path)
+        return branches
 
     def pointnav(self, occupancy, unknown, member_occupancy, pose, goal_xy, seed: int) -> Plan | None:
         p = self.params
