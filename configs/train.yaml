@@ -1,0 +1,26 @@
+# Training of the shipped occupancy-predictor ensemble (`make train`). Sized for ~1 h on 2 CPU cores:
+# data generation ~10 min (2 workers), 4 members x <= ~10 min each.
+include: default.yaml
+seed: 0
+predictor: {members: 4, base_channels: 16, downsample: 2, threads: 2}
+train:
+  train_scenes: 60
+  val_scenes: 10
+  episodes_per_scene: 2
+  steps_per_episode: 200
+  store_every: 10
+  min_goal_distance: 2.0
+  lookahead: 0.5
+  data_dir: runs/train/data
+  workers: 2
+  threads: 1
+  bootstrap_fraction: 0.7
+  batch_size: 16
+  lr: 1.0e-3
+  weight_decay: 0.0
+  max_epochs: 30
+  patience: 3
+  mirror_augment: true
+  max_minutes: 20
+  checkpoint: runs/train/checkpoint.pt
+  out: upen_pipeline/weights/occupancy_ensemble.safetensors
