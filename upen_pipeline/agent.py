@@ -17,8 +17,8 @@ from upen_pipeline.config import Config
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.localization import get_localization
 from upen_pipeline.mapping.fusion import EnsembleMaps, ObservedMap
-from upen_pipeline.mapping.projection import DepthProjector
 from upen_pipeline.mapping.grid import window_spec
+from upen_pipeline.mapping.projection import DepthProjector
 from upen_pipeline.policies.controller import Controller, ControllerConfig
 from upen_pipeline.policies.direct import DirectPolicy
 from upen_pipeline.policies.frontier import FrontierPolicy
@@ -67,7 +67,8 @@ class Agent:
         )
         p = config.planner
         params = params_for(method, config.policy.a1, config.policy.a2, candidates=p.candidates, planner=p.name,
-                            branch_length=config.policy.branch_length, stg_distance=config.policy.stg_distance,
+                            branch_length=config.policy.branch_length,
+                            min_uncertainty=config.policy.min_uncertainty, stg_distance=config.policy.stg_distance,
                             range_m=p.step_cells * m.resolution, goal_bias=p.goal_bias,
                             max_iterations=p.max_iterations, time_limit=p.time_limit)
         self.upen = UpenPolicy(self.spec, params, robot.radius, p.occupied_threshold)
@@ -91,6 +92,7 @@ class Agent:
         self.plan: Plan | None = None
         self.steps, self.since_plan, self.last_action = 0, 0, None
         self.plans_made, self.plan_failures = 0, 0
+        self.uncertainty_log: list[float] = []
         self.timer = StepTimer()
 
     def act(self, observations: dict, gt_pose=None) -> Action:
@@ -101,8 +103,10 @@ class Agent:
         if self.steps > 0:
             self.pose = self.localization.update(observations["odometry"], depth, self.last_action, gt_pose)
             self.trajectory.append(self.pose.copy())
-        elif gt_pose is not None and self.localization.name == "gt":
-            self.pose = np.asarray(gt_pose, dtype=float)
+        else:
+            self.localization.first_frame(depth)
+            if gt_pose is not None and self.localization.name == "gt":
+                self.pose = np.asarray(gt_pose, dtype=float)
         t = self.timer.add("localization", t)
         self.controller.notice_motion(self.pose)
 
@@ -169,6 +173,8 @@ class Agent:
                 mean, variance = self.maps.mean_and_variance()
                 unknown = ~(self.maps.predicted | self.observed.observed)
                 plan = self.upen.explore(mean[1], unknown, variance, self.pose, self._seed())
+                if plan is not None:
+                    self.uncertainty_log.append(max(plan.scores))
             if plan is None and method in ("upen", "fbe"):
                 plan = self._frontier_plan()
             if plan is None and method == "random":

@@ -89,7 +89,7 @@ class PredictorConfig(_Section):
     predict_every: int = Field(1, ge=1)
     prediction_weight: float = Field(0.3, gt=0.0)  # log-odds weight of one prediction (< 1: correlated)
     prediction_clamp: float = Field(3.0, gt=0.0)
-    threads: int = Field(2, ge=1)
+    threads: int = Field(1, ge=1)  # 1 beats 2 on a busy 2-core machine (model card); raise when idle
 
 
 class PlannerConfig(_Section):
@@ -110,6 +110,7 @@ class PolicyConfig(_Section):
     a1: float = 0.1
     a2: float = 0.5
     branch_length: float = Field(2.5, gt=0.0)
+    min_uncertainty: float = Field(0.0, ge=0.0)  # exploration: best mean variance below this -> frontier
     stg_distance: float = Field(2.5, gt=0.0)
     success_radius: float = Field(0.2, gt=0.0)
 

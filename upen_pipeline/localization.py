@@ -21,6 +21,9 @@ class GroundTruthPose:
         self.pose = np.zeros(3)
         return self.pose
 
+    def first_frame(self, depth) -> None:
+        """The depth seen at the start pose (SLAM registers the next frame against it)."""
+
     def update(self, odometry, depth, action, gt_pose) -> np.ndarray:
         if gt_pose is None:
             raise ValueError("slam.mode 'gt' needs the true pose from the environment each step")
@@ -34,6 +37,9 @@ class DeadReckoning:
     def reset(self) -> np.ndarray:
         self.pose = np.zeros(3)
         return self.pose
+
+    def first_frame(self, depth) -> None:
+        """Dead reckoning has no use for depth."""
 
     def update(self, odometry, depth, action, gt_pose) -> np.ndarray:
         self.pose = compose(self.pose, odometry)
@@ -56,6 +62,9 @@ class SlamPose:
         self.frontend.reset(np.zeros(3))
         self.pose = np.zeros(3)
         return self.pose
+
+    def first_frame(self, depth) -> None:
+        self.frontend.reset(np.zeros(3), depth)
 
     def update(self, odometry, depth, action, gt_pose) -> np.ndarray:
         self.last = self.frontend.step(np.asarray(odometry, dtype=float), depth, action)

@@ -31,6 +31,7 @@ class ControllerConfig:
     stuck_motion: float = 0.03
     bump_radius: float = 0.08
     robot_radius: float = 0.18
+    bump_lifetime: int = 150
 
 
 @dataclass
@@ -45,19 +46,21 @@ class Controller:
     def __init__(self, spec: GridSpec, config: ControllerConfig | None = None):
         self.spec = spec
         self.config = config or ControllerConfig()
-        self.bumps = np.zeros(spec.shape, dtype=bool)
+        self._bumps: list[tuple[int, slice, slice]] = []  # (step, rows, cols) of each bump
+        self.steps = 0
         self.last_action: Action | None = None
         self.last_pose: np.ndarray | None = None
         self.consecutive_bumps = 0
         self._escape: list[Action] = []
 
     def reset(self) -> None:
-        self.bumps[:] = False
+        self._bumps, self.steps = [], 0
         self.last_action, self.last_pose, self.consecutive_bumps, self._escape = None, None, 0, []
 
     def notice_motion(self, pose: np.ndarray) -> bool:
         """Called each step with the new pose estimate; returns True when the last forward move was blocked."""
         blocked = False
+        self.steps += 1
         if self.last_action == Action.MOVE_FORWARD and self.last_pose is not None:
             moved = float(np.hypot(*(pose[:2] - self.last_pose[:2])))
             if moved < self.config.stuck_motion:
@@ -81,7 +84,17 @@ class Controller:
         r = max(1, int(np.ceil(self.config.bump_radius / self.spec.resolution)))
         rows = slice(max(rc[0] - r, 0), min(rc[0] + r + 1, self.spec.shape[0]))
         cols = slice(max(rc[1] - r, 0), min(rc[1] + r + 1, self.spec.shape[1]))
-        self.bumps[rows, cols] = True
+        self._bumps.append((self.steps, rows, cols))
+
+    @property
+    def bumps(self) -> np.ndarray:
+        """(H, W) cells where recent forward moves were blocked; bumps expire after `bump_lifetime` steps
+        (what blocked the robot may have been a map error that later observations correct)."""
+        self._bumps = [b for b in self._bumps if self.steps - b[0] < self.config.bump_lifetime]
+        mask = np.zeros(self.spec.shape, dtype=bool)
+        for _, rows, cols in self._bumps:
+            mask[rows, cols] = True
+        return mask
 
     def act(self, occupied: np.ndarray, pose: np.ndarray, target_xy: np.ndarray) -> ControlOutput:
         """One action towards `target_xy`; `occupied` (H, W) bool is the current obstacle map."""
@@ -158,14 +171,18 @@ def _disk(shape, center, radius: float) -> np.ndarray:
 
 
 def free_space(occupied: np.ndarray, radius_cells: float, release=()) -> np.ndarray:
-    """Traversable cells: not within the robot radius of an obstacle.
+    """Traversable cells: farther than the robot radius from every obstacle.
 
-    Around each cell in `release` (the agent, which the map may show inside an obstacle's margin,
-    and targets such as frontiers, which lie on it) the margin is dropped but obstacles stay.
+    Near each cell in `release` (the agent, which the map may show inside an obstacle's margin, and
+    targets such as frontiers, which lie on it) half the margin is enough, so the robot can leave a
+    tight spot without being allowed to drive into what it knows is there.
     """
-    free = ~inflate(occupied, radius_cells)
+    if not occupied.any():
+        return np.ones(occupied.shape, dtype=bool)
+    distance = ndimage.distance_transform_edt(~occupied)
+    free = distance > radius_cells
     for rc in release:
-        free[_disk(free.shape, rc, radius_cells + 1.0) & ~occupied] = True
+        free[_disk(free.shape, rc, radius_cells + 1.0) & (distance > radius_cells / 2)] = True
         free[rc[0], rc[1]] = True
     return free
 

@@ -36,6 +36,7 @@ class UpenParams:
     planner: str = "RRT"
     branch_length: float = 2.5
     stg_distance: float = 2.5
+    min_uncertainty: float = 0.0  # below this best mean variance, exploration falls back to frontiers
     length_norm: float = 25.0  # the authors' "pseudo max length": 100 nodes of 0.25 m
     range_m: float = 0.25
     goal_bias: float = 0.2
@@ -71,6 +72,28 @@ def ucb_scores(member_occupancy: np.ndarray, paths: list[np.ndarray], spec: Grid
     return scores, parts
 
 
+def uncertainty_peaks(variance: np.ndarray, spec: GridSpec, pose, k: int, floor: float,
+                      space: GridPlanningSpace) -> list[np.ndarray]:
+    """Up to k valid places of locally maximal uncertainty (one per uncertain region, largest first)."""
+    from scipy import ndimage
+
+    hot = variance > max(floor, float(np.quantile(variance[variance > 0], 0.5)) if (variance > 0).any() else floor)
+    labels, n = ndimage.label(hot, structure=np.ones((3, 3)))
+    if n == 0:
+        return []
+    sizes = ndimage.sum(hot, labels, index=np.arange(1, n + 1))
+    peaks = ndimage.maximum_position(variance, labels, index=np.arange(1, n + 1))
+    goals = []
+    for i in np.argsort(-sizes, kind="stable"):
+        xy = spec.cell_to_world(np.array(peaks[i]))
+        snapped = space.nearest_valid(xy, 0.5)
+        if snapped is not None:
+            goals.append(snapped)
+        if len(goals) == k:
+            break
+    return goals
+
+
 def _cut(path: np.ndarray, length: float) -> np.ndarray:
     """The first `length` metres of a polyline."""
     steps = np.hypot(*np.diff(path, axis=0).T)
@@ -102,14 +125,32 @@ class UpenPolicy:
             if "does not grow a single tree" not in str(e):
                 raise
             branches = self._ring_branches(space, pose, seed)
-        if not branches:
-            return None
         scores = [mean_along(variance, b, self.spec) for b in branches]
+        if branches and max(scores) > p.min_uncertainty:
+            best = int(np.argmax(scores))
+            return Plan(stg=branches[best][-1], path=branches[best], candidates=branches, scores=scores,
+                        reason="max mean uncertainty")
+        # The agent has seen everything within reach of a branch (its depth reaches 3 m, a branch
+        # 2.5 m): look farther, with paths to the most uncertain places, scored the same way.
+        return self._uncertain_places(space, variance, pose, seed)
+
+    def _uncertain_places(self, space: GridPlanningSpace, variance, pose, seed: int) -> Plan | None:
+        p = self.params
+        goals = uncertainty_peaks(variance, self.spec, pose, p.candidates, p.min_uncertainty, space)
+        paths = []
+        for i, goal in enumerate(goals):
+            found = paths_to_goal(space, pose[:2], goal, k=1, planner=p.planner, seed=seed + i,
+                                  max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m)
+            if found:
+                paths.append(found[0].path)
+        if not paths:
+            return None
+        scores = [mean_along(variance, q, self.spec) for q in paths]
         best = int(np.argmax(scores))
-        if not scores[best] > 0.0:
-            return None  # nothing uncertain nearby: the caller falls back to frontiers
-        return Plan(stg=branches[best][-1], path=branches[best], candidates=branches, scores=scores,
-                    reason="max mean uncertainty")
+        if not scores[best] > p.min_uncertainty:
+            return None  # nothing uncertain anywhere reachable: the caller falls back to frontiers
+        return Plan(stg=point_at_distance(paths[best], p.stg_distance), path=paths[best], candidates=paths,
+                    scores=scores, reason="max mean uncertainty (far)")
 
     def _ring_branches(self, space: GridPlanningSpace, pose, seed: int) -> list[np.ndarray]:
         """Goal-free candidates for planners that do not grow one tree from the agent (bidirectional,
