@@ -107,3 +107,20 @@ def test_any_planner_runs_exploration_and_point_goal_end_to_end(planner):
     env = UpenEnv(cfg, "pointnav", scenes=SCENES)
     r = run_episode(cfg, "pointnav", pointnav_episode(env), env=env, agent=Agent(cfg, "pointnav", ensemble=ensemble))
     assert r["plans"] >= 2 and r["soft_spl"] > 0.0  # it made progress towards the goal
+
+
+@pytest.mark.parametrize("bad", [0.0, np.nan, np.inf])
+def test_an_empty_or_invalid_depth_frame_leaves_the_maps_unchanged(bad):
+    cfg = config("policy.method=upen", "eval.steps=5")
+    env = UpenEnv(cfg, "explore", scenes=SCENES)
+    agent = Agent(cfg, "explore", ensemble=untrained_ensemble(cfg))
+    obs, _ = env.reset(options={"episode": ExploreEpisode("0", "two-rooms", (1.5, 2.5, 0.0))})
+    agent.reset()
+    agent.act(obs, gt_pose=np.zeros(3))
+    observed, logodds = agent.observed.observed.copy(), agent.observed.logodds.copy()
+    obs, *_ = env.step(2)
+    obs["depth"] = np.full_like(obs["depth"], bad)
+    agent.act(obs, gt_pose=np.array([0.0, 0.0, np.deg2rad(10)]))
+    np.testing.assert_array_equal(agent.observed.observed, observed)
+    np.testing.assert_array_equal(agent.observed.logodds, logodds)
+    assert np.isfinite(agent.maps.mean_and_variance()[1]).all()

@@ -62,7 +62,7 @@ class GridSpec:
         object.__setattr__(self, "shape", (int(self.shape[0]), int(self.shape[1])))
 
     @classmethod
-    def centered(cls, shape: tuple[int, int], resolution: float, center_xy=(0.0, 0.0)) -> "GridSpec":
+    def centered(cls, shape: tuple[int, int], resolution: float, center_xy=(0.0, 0.0)) -> GridSpec:
         """A grid whose cell (H//2, W//2) has its centre exactly at `center_xy` (the egocentric layout)."""
         h, w = shape
         x0 = center_xy[0] - (w // 2 + 0.5) * resolution

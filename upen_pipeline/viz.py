@@ -11,12 +11,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.colors import ListedColormap  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.colors import ListedColormap
 
-from upen_pipeline.eval.metrics import resample_to  # noqa: E402
-from upen_pipeline.geometry import between  # noqa: E402
+from upen_pipeline.eval.metrics import resample_to
+from upen_pipeline.geometry import between
 
 CLASS_COLOURS = ListedColormap(["#d9d9d9", "#303030", "#ffffff"])  # unknown, occupied, free
 
@@ -119,4 +119,4 @@ class VideoRecorder:
         return str(self.path)
 
 
-__all__ = ["episode_figure", "render_panels", "VideoRecorder"]
+__all__ = ["VideoRecorder", "episode_figure", "render_panels"]

@@ -40,7 +40,7 @@ def map_snapshot(agent: Agent, truth: GroundTruth, reference: np.ndarray) -> dic
     belief = metrics.resample_to(agent.belief_classes(), agent.spec, truth.spec, truth.start_pose)
     observed = agent.observed.observed
     iou = metrics.map_iou(belief, truth.gt_map)
-    return {
+    out = {
         "map_accuracy_m2": metrics.map_accuracy(belief, truth.gt_map, cell),
         "iou_occupied": 100 * iou.occupied,
         "iou_free": 100 * iou.free,
@@ -48,6 +48,11 @@ def map_snapshot(agent: Agent, truth: GroundTruth, reference: np.ndarray) -> dic
         "coverage_m2": metrics.coverage(observed, agent.spec.cell_area),
         "coverage_percent": metrics.coverage_percent(observed, reference, agent.spec.cell_area, cell),
     }
+    if agent.maps is not None:  # what prediction adds: the same map without its predicted cells
+        seen = metrics.resample_to(agent.observed.classes(), agent.spec, truth.spec, truth.start_pose)
+        out["map_accuracy_observed_m2"] = metrics.map_accuracy(seen, truth.gt_map, cell)
+        out["iou_mean_observed"] = 100 * metrics.map_iou(seen, truth.gt_map).mean
+    return out
 
 
 def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None = None, agent: Agent | None = None,

@@ -17,7 +17,7 @@ def mean_ci(values) -> dict:
     if len(v) == 0:
         return {"mean": math.nan, "ci95": math.nan, "n": 0}
     half = float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else math.nan
-    return {"mean": float(v.mean()), "ci95": half, "n": int(len(v))}
+    return {"mean": float(v.mean()), "ci95": half, "n": len(v)}
 
 
 def _flatten(result: dict) -> dict:
