@@ -151,13 +151,13 @@ class Config(_Section):
     eval: EvalConfig = EvalConfig()
 
 
-def _set_dotted(tree: dict, key: str, value) -> None:
+def set_dotted(tree: dict, key: str, value) -> None:
     node = tree
     parts = key.split(".")
     for part in parts[:-1]:
         child = node.setdefault(part, {})
         if not isinstance(child, dict):
-            raise ValueError(f"config override '{key}': '{part}' is not a section")
+            raise ValueError(f"config override '{key}': '{part}' is not a section")  # noqa: TRY004
         node = child
     node[parts[-1]] = value
 
@@ -170,26 +170,27 @@ def parse_override(text: str) -> tuple[str, object]:
     return key.strip(), yaml.safe_load(raw) if raw.strip() else ""
 
 
-def _format_error(error: ValidationError, source: str) -> str:
+def _format_error(error: ValidationError, source: str, prefix: str = "") -> str:
     first = error.errors()[0]
-    key = ".".join(str(p) for p in first["loc"]) or "<root>"
+    key = prefix + (".".join(str(p) for p in first["loc"]) or "<root>")
     if first["type"] == "extra_forbidden":
         return f"{source}: unknown config key '{key}'"
     return f"{source}: bad value for '{key}': {first['msg']}"
 
 
-def load_yaml(path: str | Path) -> dict:
+def load_yaml(path: str | Path, what: str = "config file") -> dict:
+    """A YAML mapping read with safe_load; `what` names the file in errors ("map file", ...)."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"config file '{path}' does not exist")
+        raise FileNotFoundError(f"{what} '{path}' does not exist")
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as e:
-        raise ValueError(f"config file '{path}' is not valid YAML: {str(e).splitlines()[0]}") from None
+        raise ValueError(f"{what} '{path}' is not valid YAML: {str(e).splitlines()[0]}") from None
     if data is None:
         return {}
-    if not isinstance(data, dict):
-        raise ValueError(f"config file '{path}' must hold a mapping at the top level")
+    if not isinstance(data, dict):  # a bad file is a ValueError, like every other malformed input
+        raise ValueError(f"{what} '{path}' must hold a mapping at the top level")  # noqa: TRY004
     return data
 
 
@@ -202,8 +203,8 @@ def resolve_config_path(name: str | Path) -> Path:
     return candidate if candidate.is_file() else path
 
 
-def load_config(path: str | Path | None = None, overrides: list[str] | None = None, **sections) -> Config:
-    """Defaults <- YAML file (optional, may `include:` other config files) <- overrides <- keyword sections."""
+def config_tree(path: str | Path | None = None, overrides: list[str] | None = None) -> tuple[dict, str]:
+    """The raw settings tree: YAML file (optional, may `include:` others) <- dotted overrides; and its source."""
     tree: dict = {}
     source = "defaults"
     if path is not None:
@@ -212,14 +213,25 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
         tree = _load_with_includes(path)
     for text in overrides or []:
         key, value = parse_override(text)
-        _set_dotted(tree, key, value)
+        set_dotted(tree, key, value)
         source = f"{source} + --set"
-    for key, value in sections.items():
-        _set_dotted(tree, key, value)
+    return tree, source
+
+
+def validate(model: type[BaseModel], tree: dict, source: str, prefix: str = ""):
+    """`model` from `tree`, or a one-line ValueError naming the offending (prefixed) key."""
     try:
-        return Config.model_validate(tree)
+        return model.model_validate(tree)
     except ValidationError as e:
-        raise ValueError(_format_error(e, source)) from None
+        raise ValueError(_format_error(e, source, prefix)) from None
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None, **sections) -> Config:
+    """Defaults <- YAML file <- overrides <- keyword sections, validated."""
+    tree, source = config_tree(path, overrides)
+    for key, value in sections.items():
+        set_dotted(tree, key, value)
+    return validate(Config, tree, source)
 
 
 def _merge(base: dict, top: dict) -> dict:

@@ -35,17 +35,10 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 from tqdm import tqdm
 
-from upen_pipeline.config import (
-    Config,
-    _format_error,
-    _load_with_includes,
-    _set_dotted,
-    parse_override,
-    resolve_config_path,
-)
+from upen_pipeline.config import Config, config_tree, parse_override, set_dotted, validate
 from upen_pipeline.geometry import wrap_angle
 from upen_pipeline.mapping.predictor import (
     Architecture,
@@ -94,28 +87,14 @@ class TrainConfig(BaseModel):
 
 def load_train_config(path: str | Path | None, overrides: list[str] | None = None) -> tuple[Config, TrainConfig]:
     """(pipeline Config, TrainConfig) from a YAML with a `train:` section; 'train.x=v' overrides go to it."""
-    tree: dict = {}
-    source = "defaults"
-    if path is not None:
-        path = resolve_config_path(path)
-        source = str(path)
-        tree = _load_with_includes(path)
+    overrides = list(overrides or [])
+    tree, source = config_tree(path, [o for o in overrides if not o.startswith("train.")])
     train_tree = tree.pop("train", {}) or {}
-    for text in overrides or []:
-        key, value = parse_override(text)
-        if key.startswith("train."):
-            _set_dotted(train_tree, key[len("train."):], value)
-        else:
-            _set_dotted(tree, key, value)
-    try:
-        cfg = Config.model_validate(tree)
-    except ValidationError as e:
-        raise ValueError(_format_error(e, source)) from None
-    try:
-        tcfg = TrainConfig.model_validate(train_tree)
-    except ValidationError as e:
-        raise ValueError(_format_error(e, source).replace("'", "'train.", 1)) from None
-    return cfg, tcfg
+    for text in overrides:
+        if text.startswith("train."):
+            key, value = parse_override(text[len("train."):])
+            set_dotted(train_tree, key, value)
+    return validate(Config, tree, source), validate(TrainConfig, train_tree, source, prefix="train.")
 
 
 # ----------------------------------------------------------------------------------------------

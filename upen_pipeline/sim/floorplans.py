@@ -12,10 +12,9 @@ import json
 from pathlib import Path
 
 import numpy as np
-import yaml
 from PIL import Image, UnidentifiedImageError
 
-from upen_pipeline.config import SceneConfig
+from upen_pipeline.config import SceneConfig, load_yaml
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.sim.scene import FREE, OCCUPIED, UNKNOWN, Scene
 
@@ -65,14 +64,7 @@ def read_ros_map(path: str | Path) -> tuple[np.ndarray, GridSpec]:
     of the lower-left pixel; its yaw must be a multiple of 90 degrees (scenes are axis-aligned).
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"map file '{path}' does not exist")
-    try:
-        meta = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise ValueError(f"map file '{path}' is not valid YAML: {str(e).splitlines()[0]}") from None
-    if not isinstance(meta, dict):  # a bad file is a ValueError here, like every other malformed input
-        raise ValueError(f"map file '{path}' must hold a mapping of map_server keys")  # noqa: TRY004
+    meta = load_yaml(path, "map file")
     missing = [k for k in _ROS_REQUIRED if k not in meta]
     if missing:
         raise ValueError(f"map file '{path}': missing key '{missing[0]}'")
