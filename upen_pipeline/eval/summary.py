@@ -60,4 +60,4 @@ def format_table(summary: dict) -> str:
     rule = "|" + "---|" * (len(columns) + 2)
     row = f"| {summary['method']} ({summary['planner']}, {summary['slam_mode']}) | {summary['episodes'] - summary['failed']}"
     row += f"/{summary['episodes']} | " + " | ".join(fmt(m[c]) for c in columns) + " |"
-    return "\n".join([head, rule, row])
+    return f"{head}\n{rule}\n{row}"

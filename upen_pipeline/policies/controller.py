@@ -47,14 +47,14 @@ class Controller:
         self.spec = spec
         self.config = config or ControllerConfig()
         self._bumps: list[tuple[int, slice, slice]] = []  # (step, rows, cols) of each bump
-        self.steps = 0
+        self.steps, self.escapes = 0, 0
         self.last_action: Action | None = None
         self.last_pose: np.ndarray | None = None
         self.consecutive_bumps = 0
         self._escape: list[Action] = []
 
     def reset(self) -> None:
-        self._bumps, self.steps = [], 0
+        self._bumps, self.steps, self.escapes = [], 0, 0
         self.last_action, self.last_pose, self.consecutive_bumps, self._escape = None, None, 0, []
 
     def notice_motion(self, pose: np.ndarray) -> bool:
@@ -73,8 +73,9 @@ class Controller:
         self.consecutive_bumps = self.consecutive_bumps + 1 if blocked else 0
         if self.consecutive_bumps >= 3:
             # Wedged: turn away by ~90 degrees before trusting the field again.
-            side = Action.TURN_LEFT if (self.consecutive_bumps // 3) % 2 else Action.TURN_RIGHT
-            self._escape = [side] * int(round(np.pi / 2 / self.config.turn_rad))
+            self.escapes += 1
+            side = Action.TURN_LEFT if self.escapes % 2 else Action.TURN_RIGHT  # alternate sides
+            self._escape = [side] * round(np.pi / 2 / self.config.turn_rad)
             self.consecutive_bumps = 0
         self.last_pose = np.asarray(pose, dtype=float).copy()
         return blocked
