@@ -226,6 +226,10 @@ class Agent:
         if self.task == "pointnav" and np.hypot(*(self.goal - self.pose[:2])) < self.config.policy.stg_distance:
             target = self.goal
         out = self.controller.act(self.occupied, self.pose, target)
+        if out.action == Action.STOP and self.since_plan < 3:
+            # Just replanned and still stuck: look around (new views change the map) instead of
+            # replanning at every step, which costs a full planning call each time.
+            return Action.TURN_LEFT
         if out.action == Action.STOP:
             # Reached (or cannot reach) a short-term goal: never STOP an episode here; replan now.
             if self.task == "explore" and self.plan.reason == "frontier":

@@ -98,7 +98,7 @@ class PlannerConfig(_Section):
     goal_bias: float = Field(0.2, ge=0.0, le=1.0)
     candidates: int = Field(10, ge=1)
     max_iterations: int = Field(2500, ge=10)
-    time_limit: float = Field(0.5, gt=0.0)
+    time_limit: float = Field(2.0, gt=0.0)  # a safety cap: the iteration bound should stop solves (determinism)
     occupied_threshold: float = Field(0.5, gt=0.0, lt=1.0)
     unknown_is_free: bool = True
 

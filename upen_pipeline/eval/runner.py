@@ -42,6 +42,15 @@ def _safe_call(fn: EpisodeFn, config: dict, job: dict) -> dict:
                 "traceback": traceback.format_exc(limit=5)}
 
 
+def _end_partial_line(path: Path) -> None:
+    """A crash mid-write leaves a line without its newline: end it, so the next record stands alone."""
+    if path.exists() and path.stat().st_size:
+        with path.open("rb+") as f:
+            f.seek(-1, os.SEEK_END)
+            if f.read(1) != b"\n":
+                f.write(b"\n")
+
+
 def _append(path: Path, result: dict) -> None:
     with path.open("a") as f:
         f.write(json.dumps(result, default=_json_default) + "\n")
@@ -80,6 +89,7 @@ def run_jobs(
 ) -> list[dict]:
     """Run every job (a dict with a unique 'key') not yet in `out_path`; returns all results in job order."""
     out_path.parent.mkdir(parents=True, exist_ok=True)
+    _end_partial_line(out_path)
     done = {r["key"]: r for r in read_results(out_path) if retry_failed is False or r.get("status") == "ok"}
     todo = [j for j in jobs if j["key"] not in done]
     results = list(done.values())

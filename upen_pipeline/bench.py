@@ -1,0 +1,397 @@
+"""`python -m upen_pipeline.bench`: per-stage step timing of the pipeline against its speed targets.
+
+    python -m upen_pipeline.bench                       # everything, configs/bench.yaml
+    python -m upen_pipeline.bench --only sim --out runs/bench-sim.json
+    python -m upen_pipeline.bench --only planning --set planner.name=BITstar
+
+Sections: `sim` (one depth frame; scene generation per scene), `mapping` (ensemble inference on one
+crop; one mapping update = projection + observed fusion + member fusion), `planning` (one replanning
+call on a map built by driving the fixed episode), `slam` (the noisy episode with slam poses: SLAM
+per step and the whole step), `episode` (per-stage times over the fixed episode, noise-free). `all`
+runs every section. Times are wall ms: median and p95 over repeats; ratios are against a baseline
+measured in the same process (the machine may be shared: compare ratios, not absolute numbers).
+Without the trained weights file the ensemble is an untrained one of the same architecture, which
+costs the same to run; the output says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from upen_pipeline.agent import Agent
+from upen_pipeline.config import Config, load_config
+from upen_pipeline.geometry import between
+from upen_pipeline.sim.env import UpenEnv
+from upen_pipeline.sim.episodes import generate_scene_episodes
+from upen_pipeline.sim.geodesic import SceneGeometry
+from upen_pipeline.sim.scenes import load_scene, resolve_scenes
+
+SECTIONS = ("sim", "mapping", "planning", "slam", "episode")
+
+# Targets (ms): (section, measurement key, statistic compared, target).
+TARGETS = (
+    ("depth frame", "sim", "render_ms", "median", 5.0),
+    ("scene generation per scene", "sim", "scene_generation_ms", "median", 1000.0),
+    ("ensemble inference (one crop)", "mapping", "inference_ms", "median", 15.0),
+    ("mapping update excl. inference", "mapping", "mapping_update_ms", "median", 25.0),
+    ("replanning call", "planning", "upen_plan_ms", "median", 100.0),
+    ("SLAM per step", "slam", "slam_ms", "median", 15.0),
+    ("UPEN explore step, noise-free", "episode", "agent_step_ms", "mean", 40.0),
+    ("UPEN explore step, with slam", "slam", "agent_step_ms", "mean", 60.0),
+)
+
+
+def stats(values) -> dict:
+    v = np.asarray(list(values), dtype=float)
+    if len(v) == 0:
+        return {"median": float("nan"), "p95": float("nan"), "mean": float("nan"), "n": 0}
+    return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)), "mean": float(v.mean()),
+            "n": len(v)}
+
+
+def _timed(fn, repeats: int, warmup: int = 1) -> list[float]:
+    for _ in range(warmup):
+        fn()
+    out = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        out.append((time.perf_counter() - t) * 1e3)
+    return out
+
+
+def _ratio(a: dict, b: dict, stat: str = "median") -> float:
+    return float(a[stat] / b[stat]) if b.get(stat) and b[stat] > 0 else float("nan")
+
+
+# ----------------------------------------------------------------------------------------------
+# The ensemble: trained weights when they exist, else an untrained one of the same size
+# ----------------------------------------------------------------------------------------------
+def bench_ensemble(config: Config):
+    """(ensemble, description); timing does not depend on the weight values, behaviour does."""
+    from upen_pipeline.mapping.predictor import (
+        Ensemble,
+        architecture_from_config,
+        init_model,
+        load_ensemble,
+        pack_members,
+        resolve_weights_path,
+    )
+
+    path = resolve_weights_path(config.predictor.weights)
+    if path.is_file():
+        return load_ensemble(config), f"trained: {path}"
+    arch = architecture_from_config(config.predictor, config.mapping)
+    model = pack_members([init_model(arch, config.seed + i) for i in range(config.predictor.members)])
+    return Ensemble(model, threads=config.predictor.threads), f"UNTRAINED (no '{path}'): timing only"
+
+
+class TimedAgent(Agent):
+    """The agent, also timing every planning call (including the replans its controller triggers)."""
+
+    def reset(self, goal_xy=None) -> None:
+        super().reset(goal_xy)
+        self.plan_calls_ms: list[float] = []
+
+    def _make_plan(self):
+        t = time.perf_counter()
+        try:
+            return super()._make_plan()
+        finally:
+            self.plan_calls_ms.append((time.perf_counter() - t) * 1e3)
+
+
+def fixed_episode(config: Config):
+    """The benchmark's episode: the first explore episode of the first scene of eval.scenes (seeded)."""
+    scene = resolve_scenes(config.eval.scenes, count=1)[0]
+    geometry = SceneGeometry.from_scene(load_scene(scene, config.scene), config)
+    return generate_scene_episodes(geometry, "explore", 1, seed=config.seed, config=config)[0]
+
+
+def drive(config: Config, ensemble, steps: int, method: str = "upen"):
+    """Run the fixed episode for `steps` steps; returns (agent, per-step timing lists, last observation)."""
+    config = config.model_copy(deep=True)
+    config.policy.method = method
+    env = UpenEnv(config, "explore", max_steps=steps + 1)
+    agent = TimedAgent(config, "explore", ensemble=ensemble if method in ("upen", "upen-occ", "upen-greedy") else None)
+    obs, _ = env.reset(seed=config.seed, options={"episode": fixed_episode(config)})
+    agent.reset()
+    start = env.ground_truth().start_pose
+    timing = defaultdict(list)
+    for _ in range(steps):
+        gt = between(start, env.ground_truth().pose)  # evaluation-side lookup: outside the timed parts
+        calls, planned = len(agent.plan_calls_ms), len(agent.timer.stages["planning"])
+        t0 = time.perf_counter()
+        action = agent.act(obs, gt_pose=gt)
+        t1 = time.perf_counter()
+        obs, _, terminated, truncated, _ = env.step(action)
+        t2 = time.perf_counter()
+        plan_ms = sum(agent.plan_calls_ms[calls:])
+        stage_plan = agent.timer.stages["planning"][-1] if len(agent.timer.stages["planning"]) > planned else 0.0
+        timing["agent_step_ms"].append((t1 - t0) * 1e3)
+        timing["sim_step_ms"].append((t2 - t1) * 1e3)
+        timing["planning_per_step_ms"].append(plan_ms)
+        timing["control_excl_planning_ms"].append(agent.timer.stages["control"][-1] - (plan_ms - stage_plan))
+        if terminated or truncated:
+            break
+    return agent, timing, obs
+
+
+def episode_report(agent: TimedAgent, timing: dict) -> dict:
+    stages = {f"{k}_ms": stats(v) for k, v in agent.timer.stages.items() if k not in ("planning", "control")}
+    n = len(timing["agent_step_ms"])
+    total_s = (sum(timing["agent_step_ms"]) + sum(timing["sim_step_ms"])) / 1e3
+    return {
+        "steps": n,
+        "sim_step_ms": stats(timing["sim_step_ms"]),  # render + kinematics (+ odometry noise)
+        **stages,
+        "planning_call_ms": stats(agent.plan_calls_ms),
+        "planning_amortised_ms_per_step": float(np.sum(agent.plan_calls_ms) / max(n, 1)),
+        "control_ms": stats(timing["control_excl_planning_ms"]),
+        "agent_step_ms": stats(timing["agent_step_ms"]),
+        "steps_per_second": float(n / total_s) if total_s > 0 else float("nan"),
+        "plans": agent.plans_made,
+    }
+
+
+# ----------------------------------------------------------------------------------------------
+# Sections
+# ----------------------------------------------------------------------------------------------
+def bench_sim(config: Config, repeats: int, scenes: int) -> dict:
+    from upen_pipeline.sim.renderer import DepthRenderer
+    from upen_pipeline.sim.scenes import generate_scene, scene_seed
+
+    names = resolve_scenes("test", count=scenes)
+    generation, geometry_ms = [], []
+    for name in names:
+        t = time.perf_counter()
+        scene = generate_scene(scene_seed(name), config.scene, name=name)
+        generation.append((time.perf_counter() - t) * 1e3)
+        t = time.perf_counter()
+        SceneGeometry.from_scene(scene, config)
+        geometry_ms.append((time.perf_counter() - t) * 1e3)
+    scene = load_scene(names[0], config.scene)
+    geometry = SceneGeometry.from_scene(scene, config)
+    renderer = DepthRenderer(scene, config.sensor)
+    rng = np.random.default_rng(config.seed)
+    poses = [(*geometry.navigable.sample_navigable(rng), rng.uniform(-np.pi, np.pi)) for _ in range(repeats)]
+    renderer.render(poses[0])  # the BVH is built on the first cast
+    it = iter(poses * 2)
+    render = stats(_timed(lambda: renderer.render(next(it)), repeats, warmup=0))
+    it = iter(poses * 2)
+    pinhole = stats(_timed(lambda: renderer.render_pinhole(next(it)), repeats, warmup=0))
+    s = config.sensor
+    return {
+        "frame": f"{s.width}x{s.height}",
+        "triangles": renderer.num_triangles,
+        "render_ms": render,
+        "render_pinhole_ms": pinhole,
+        "render_vs_pinhole": _ratio(render, pinhole),
+        "scene_generation_ms": stats(generation),
+        "scene_geometry_ms": stats(geometry_ms),  # navigable grid + clearance (not part of the target)
+        "scenes": names,
+    }
+
+
+def bench_mapping(config: Config, ensemble, repeats: int, warm_steps: int) -> dict:
+    agent, _, obs = drive(config, ensemble, warm_steps)
+    depth = np.asarray(obs["depth"], dtype=np.float32)[..., 0]  # the frame the agent would see next
+    pose = agent.pose.copy()
+    crop = agent.observed.egocentric(pose)
+    predicted = ensemble.predict(crop)
+
+    def update():
+        ego = agent.projector.project(depth)
+        agent.observed.update(ego.probs, ego.observed, pose)
+        agent.maps.update(predicted, pose)
+
+    parts = {
+        "projection_ms": stats(_timed(lambda: agent.projector.project(depth), repeats)),
+        "crop_ms": stats(_timed(lambda: agent.observed.egocentric(pose), repeats)),
+        "member_fusion_ms": stats(_timed(lambda: agent.maps.update(predicted, pose), repeats)),
+    }
+    ego = agent.projector.project(depth)
+    parts["observed_fusion_ms"] = stats(_timed(lambda: agent.observed.update(ego.probs, ego.observed, pose), repeats))
+    import torch
+
+    threads = torch.get_num_threads()
+    inference = stats(_timed(lambda: ensemble.predict(crop), repeats, warmup=2))
+    single = _single_member(ensemble)
+    one = stats(_timed(lambda: single.predict(crop), repeats, warmup=2)) if single is not None else None
+    torch.set_num_threads(1)  # on shared cores one thread can beat several: measure both
+    one_thread = stats(_timed(lambda: ensemble.predict(crop), repeats, warmup=2))
+    torch.set_num_threads(threads)
+    out = {
+        "warm_steps": warm_steps,
+        "members": ensemble.members,
+        "torch_threads": threads,
+        "inference_ms": inference,
+        "inference_one_thread_ms": one_thread,
+        "inference_vs_one_thread": _ratio(inference, one_thread),
+        "mapping_update_ms": stats(_timed(update, repeats)),
+        **parts,
+    }
+    if one is not None:
+        out["inference_one_member_ms"] = one
+        out["inference_vs_one_member"] = _ratio(inference, one)  # grouped ensemble: < members is the point
+    return out
+
+
+def _single_member(ensemble):
+    """A 1-member net of the same architecture (its cost does not depend on the weight values)."""
+    import torch
+
+    from upen_pipeline.mapping.predictor import Ensemble, init_model
+
+    if ensemble.members < 2:
+        return None
+    return Ensemble(init_model(ensemble.arch, 0), threads=torch.get_num_threads())
+
+
+def bench_planning(config: Config, ensemble, repeats: int, warm_steps: int) -> dict:
+    agent, _, _ = drive(config, ensemble, warm_steps)
+    upen = stats(_timed(agent._make_plan, repeats))
+    fbe = stats(_timed(agent._frontier_plan, repeats))
+    return {
+        "warm_steps": warm_steps,
+        "candidates": config.planner.candidates,
+        "planner": config.planner.name,
+        "observed_cells": int(agent.observed.observed.sum()),
+        "upen_plan_ms": upen,
+        "fbe_plan_ms": fbe,
+        "upen_vs_fbe": _ratio(upen, fbe),
+    }
+
+
+def noisy_config(config: Config) -> Config:
+    config = config.model_copy(deep=True)
+    config.noise.actuation, config.noise.odometry, config.slam.mode = True, True, "slam"
+    return config
+
+
+def bench_slam(config: Config, ensemble, steps: int) -> dict:
+    agent, timing, _ = drive(noisy_config(config), ensemble, steps)
+    out = episode_report(agent, timing)
+    out["slam_ms"] = out.pop("localization_ms")
+    return out
+
+
+def bench_episode(config: Config, ensemble, steps: int) -> dict:
+    agent, timing, _ = drive(config, ensemble, steps)
+    out = episode_report(agent, timing)
+    fbe_agent, fbe_timing, _ = drive(config, ensemble, steps, method="fbe")
+    out["fbe"] = episode_report(fbe_agent, fbe_timing)
+    out["upen_vs_fbe_step"] = _ratio(out["agent_step_ms"], out["fbe"]["agent_step_ms"], "mean")
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# Output
+# ----------------------------------------------------------------------------------------------
+def checks(results: dict) -> list[dict]:
+    out = []
+    for label, section, key, stat, target in TARGETS:
+        value = results.get(section, {}).get(key)
+        if not isinstance(value, dict):
+            continue
+        measured = value[stat]
+        if key == "render_ms":
+            label = f"{label} {results['sim']['frame']}"
+        out.append({"name": label, "section": section, "key": key, "statistic": stat, "measured_ms": measured,
+                    "p95_ms": value["p95"], "target_ms": target, "meets": bool(measured <= target)})
+    return out
+
+
+def format_table(results: dict, targets: list[dict]) -> str:
+    lines = ["| measurement | value (ms) | p95 (ms) | target (ms) | |", "|---|---|---|---|---|"]
+    for c in targets:
+        lines.append(f"| {c['name']} ({c['statistic']}) | {c['measured_ms']:.2f} | {c['p95_ms']:.2f} | "
+                     f"<= {c['target_ms']:g} | {'ok' if c['meets'] else 'MISSES'} |")
+    extra = []
+    for section in SECTIONS:
+        r = results.get(section, {})
+        for key, value in r.items():
+            if isinstance(value, dict) and "median" in value and not any(
+                    c["section"] == section and c["key"] == key for c in targets):
+                extra.append(f"| {section}: {key} (median) | {value['median']:.2f} | {value['p95']:.2f} | | |")
+            elif isinstance(value, float) and ("_vs_" in key or key.startswith("steps_per") or "amortised" in key):
+                extra.append(f"| {section}: {key} | {value:.3g} | | | |")
+    return "\n".join(lines + extra)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m upen_pipeline.bench", description=__doc__.split("\n")[0])
+    p.add_argument("--only", choices=(*SECTIONS, "all"), default="all")
+    p.add_argument("--out", default="runs/bench.json", help="JSON output file")
+    p.add_argument("--config", default="bench", help="YAML file or a name in configs/")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--repeats", type=int, default=50, help="repeats per micro-benchmark")
+    p.add_argument("--scenes", type=int, default=5, help="scenes generated for the scene-generation timing")
+    p.add_argument("--warm-steps", type=int, default=100, help="steps driven before timing mapping / planning")
+    return p
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    try:
+        if args.repeats < 1 or args.scenes < 1 or args.warm_steps < 1:
+            raise ValueError("--repeats, --scenes and --warm-steps must be >= 1")
+        config = load_config(args.config, args.overrides)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    wanted = SECTIONS if args.only == "all" else (args.only,)
+    load_before = os.getloadavg()
+    results: dict = {}
+    ensemble, weights = (None, "not used")
+    if set(wanted) - {"sim"}:
+        ensemble, weights = bench_ensemble(config)
+    steps = config.eval.steps
+    for section in wanted:
+        print(f"bench: {section} ...", file=sys.stderr)
+        if section == "sim":
+            results["sim"] = bench_sim(config, args.repeats, args.scenes)
+        elif section == "mapping":
+            results["mapping"] = bench_mapping(config, ensemble, args.repeats, args.warm_steps)
+        elif section == "planning":
+            results["planning"] = bench_planning(config, ensemble, max(5, args.repeats // 5), args.warm_steps)
+        elif section == "slam":
+            results["slam"] = bench_slam(config, ensemble, steps)
+        elif section == "episode":
+            results["episode"] = bench_episode(config, ensemble, steps)
+    targets = checks(results)
+    import torch
+
+    data = {
+        "command": "python -m upen_pipeline.bench " + " ".join(argv),
+        "sections": list(wanted),
+        "weights": weights,
+        "host": {"cpus": os.cpu_count(), "loadavg_before": load_before, "loadavg_after": os.getloadavg(),
+                 "torch_threads": torch.get_num_threads(), "python": platform.python_version()},
+        "config": config.model_dump(mode="json"),
+        "results": results,
+        "targets": targets,
+    }
+    from upen_pipeline.eval.report import json_safe
+
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(json_safe(data), indent=2, allow_nan=False))
+    print(format_table(results, targets))
+    print(f"weights: {weights}; load average {load_before[0]:.1f} -> {os.getloadavg()[0]:.1f} on "
+          f"{os.cpu_count()} cores; written {out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

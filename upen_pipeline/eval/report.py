@@ -1,0 +1,415 @@
+"""Paper-style tables (mean ± 95% CI) from stored runs, as markdown and JSON.
+
+A run is a directory written by `python -m upen_pipeline.run` (config.yaml, episodes.jsonl and, once
+finished, summary.json with the exact command). Tables are rebuilt from those files alone, so a run
+that was killed half-way still reports what it finished:
+
+    runs = [load_run(d) for d in dirs]
+    table = map_quality_table(runs, snapshot=500)     # the paper's Table I
+    print(table.markdown())
+
+Methods are rows in the paper's order; settings (noise-free, noisy with odometry / slam poses) or
+episode sets are column groups, as the paper lays Tables I-III out.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from upen_pipeline.config import Config, load_yaml
+from upen_pipeline.eval.runner import read_results
+from upen_pipeline.eval.summary import fmt, mean_ci
+
+# Paper row order: baselines first, UPEN last (Tables I-III).
+METHOD_LABELS = {
+    "random": "Random walk",
+    "fbe": "FBE",
+    "direct": "Direct (observed map)",
+    "upen-occ": "UPEN-Occ",
+    "upen-greedy": "UPEN-Greedy",
+    "upen": "UPEN",
+}
+DEFAULT_PLANNER = "RRT"
+LOCAL_POLICY_NOTE = ("Every method drives with the classical local controller where the paper uses DD-PPO "
+                     "(FBE + DD-PPO -> FBE, UPEN + DD-PPO -> UPEN).")
+DIRECT_NOTE = ("Direct plans to the final goal on the observed map only (unknown = free): the paper's vanilla "
+               "DD-PPO row. Success: STOP within the success radius (geodesic).")
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One column: `key` of an episode result, or of its snapshot at step T when `snapshot` is set."""
+
+    label: str
+    key: str
+    scale: float = 1.0
+    snapshot: bool = False
+    estimated_pose_only: bool = False  # e.g. ATE: meaningless (always 0) with true poses
+
+
+@dataclass
+class Run:
+    path: Path
+    config: dict
+    results: list[dict]
+    command: str
+
+    @property
+    def ok(self) -> list[dict]:
+        return [r for r in self.results if r.get("status") == "ok"]
+
+    @property
+    def errors(self) -> list[str]:
+        return [f"{r.get('key')}: {r.get('error')}" for r in self.results if r.get("status") != "ok"]
+
+    @property
+    def task(self) -> str:
+        return self.config["eval"]["task"]
+
+    @property
+    def method(self) -> str:
+        return self.config["policy"]["method"]
+
+    @property
+    def planner(self) -> str:
+        return self.config["planner"]["name"]
+
+    @property
+    def episode_set(self) -> str:
+        return self.config["eval"]["episode_set"]
+
+    @property
+    def slam_mode(self) -> str:
+        return self.config["slam"]["mode"]
+
+    @property
+    def noisy(self) -> bool:
+        noise = self.config["noise"]
+        return bool(noise["actuation"] or noise["odometry"] or self.config["sensor"].get("depth_noise"))
+
+    @property
+    def setting(self) -> str:
+        """'noise-free', or 'noisy, <pose source>' (the paper's column groups)."""
+        if not self.noisy:
+            return "noise-free" if self.slam_mode == "gt" else f"noise-free, {self.slam_mode} poses"
+        return f"noisy, {self.slam_mode} poses"
+
+    @property
+    def row_label(self) -> str:
+        label = METHOD_LABELS.get(self.method, self.method)
+        return label if self.planner == DEFAULT_PLANNER else f"{label} ({self.planner})"
+
+    def values(self, metric: Metric, snapshot: int | None = None) -> list[float]:
+        out = []
+        for r in self.ok:
+            source = r
+            if metric.snapshot:
+                source = (r.get("snapshots") or {}).get(str(snapshot)) or {}
+            v = source.get(metric.key)
+            if isinstance(v, bool):
+                v = float(v)
+            if isinstance(v, (int, float)):
+                out.append(float(v) * metric.scale)
+        return out
+
+    def stat(self, metric: Metric, snapshot: int | None = None) -> dict:
+        return mean_ci(self.values(metric, snapshot))
+
+    def status_line(self) -> str:
+        line = f"{self.path.name}: {len(self.ok)}/{len(self.results)} episodes ok"
+        errors = self.errors
+        if errors:
+            unique = sorted({e.split(": ", 1)[-1] for e in errors})
+            line += f"; {len(errors)} failed: " + " | ".join(unique[:3])
+        return line
+
+
+def load_run(path: str | Path) -> Run:
+    """A run directory -> Run; a missing directory or config.yaml is one clear error."""
+    path = Path(path)
+    if not path.is_dir():
+        raise FileNotFoundError(f"run directory '{path}' does not exist")
+    config_path = path / "config.yaml"
+    if not config_path.is_file():
+        raise FileNotFoundError(f"run directory '{path}' has no config.yaml (not a run of upen_pipeline.run)")
+    config = Config.model_validate(load_yaml(config_path)).model_dump(mode="json")
+    command = ""
+    summary = path / "summary.json"
+    if summary.is_file():
+        try:
+            command = json.loads(summary.read_text()).get("command", "")
+        except json.JSONDecodeError:
+            command = ""
+    if not command and (path / "command.txt").is_file():
+        command = (path / "command.txt").read_text().strip()
+    return Run(path, config, read_results(path / "episodes.jsonl"), command)
+
+
+# ----------------------------------------------------------------------------------------------
+# Tables
+# ----------------------------------------------------------------------------------------------
+@dataclass
+class Row:
+    label: str
+    cells: dict  # column -> stat dict {mean, ci95, n} | number | str | None
+
+
+@dataclass
+class Table:
+    key: str
+    title: str
+    columns: list[str]
+    rows: list[Row] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    def markdown(self, digits: int = 2) -> str:
+        lines = [f"### {self.title}", "", "| | " + " | ".join(self.columns) + " |",
+                 "|---|" + "---|" * len(self.columns)]
+        for row in self.rows:
+            cells = [_format_cell(row.cells.get(c), digits) for c in self.columns]
+            lines.append(f"| {row.label} | " + " | ".join(cells) + " |")
+        if not self.rows:
+            lines.append("| (no runs) |" + " |" * len(self.columns))
+        lines += [""] + [f"- {n}" for n in self.notes]
+        return "\n".join(lines).rstrip() + "\n"
+
+    def to_dict(self) -> dict:
+        return {"key": self.key, "title": self.title, "columns": self.columns,
+                "rows": [{"label": r.label, "cells": {c: r.cells.get(c) for c in self.columns}} for r in self.rows],
+                "notes": self.notes}
+
+
+def _format_cell(cell, digits: int) -> str:
+    if cell is None:
+        return "-"
+    if isinstance(cell, dict):
+        return fmt(cell, digits)
+    if isinstance(cell, int):  # bool is an int too
+        return str(cell)
+    if isinstance(cell, float):
+        return "-" if math.isnan(cell) else f"{cell:.{digits}f}"
+    return str(cell)
+
+
+def _method_rank(run: Run) -> tuple:
+    order = list(METHOD_LABELS)
+    return (order.index(run.method) if run.method in order else len(order), run.planner != DEFAULT_PLANNER,
+            run.planner)
+
+
+def _setting_rank(setting: str) -> tuple:
+    # The paper's column order: noisy first, noise-free last; odometry before slam.
+    return (setting.startswith("noise-free"), "slam" in setting, setting)
+
+
+def grouped_table(
+    key: str,
+    title: str,
+    runs: Sequence[Run],
+    metrics: Sequence[Metric],
+    group_of,
+    group_rank=lambda g: g,
+    snapshot: int | None = None,
+) -> Table:
+    """Methods as rows, `group_of(run)` as column groups, one column per metric and group."""
+    groups = sorted({group_of(r) for r in runs}, key=group_rank)
+    columns, where = [], {}
+    for g in groups:
+        estimated = any(r.slam_mode != "gt" for r in runs if group_of(r) == g)
+        for m in metrics:
+            if m.estimated_pose_only and not estimated:
+                continue
+            name = f"{m.label} [{g}]"
+            columns.append(name)
+            where[(g, m.label)] = name
+    table = Table(key, title, columns)
+    by_row: dict[str, Row] = {}
+    for run in sorted(runs, key=_method_rank):
+        row = by_row.setdefault(run.row_label, Row(run.row_label, {}))
+        g = group_of(run)
+        for m in metrics:
+            column = where.get((g, m.label))
+            if column is None:
+                continue
+            if column in row.cells:
+                raise ValueError(f"two runs give row '{run.row_label}', column '{column}': {run.path}")
+            row.cells[column] = run.stat(m, snapshot)
+    table.rows = list(by_row.values())
+    table.notes = [r.status_line() for r in sorted(runs, key=lambda r: (_method_rank(r), str(r.path)))]
+    return table
+
+
+MAP_METRICS = (
+    Metric("Map Acc (m²)", "map_accuracy_m2", snapshot=True),
+    Metric("IoU (%)", "iou_mean", snapshot=True),
+    Metric("ATE (m)", "ate", estimated_pose_only=True),
+)
+COVERAGE_METRICS = (
+    Metric("Cov (m²)", "coverage_m2", snapshot=True),
+    Metric("Cov (%)", "coverage_percent", snapshot=True),
+)
+POINTNAV_METRICS = (
+    Metric("Success (%)", "success", scale=100.0),
+    Metric("SPL (%)", "spl", scale=100.0),
+    Metric("ATE (m)", "ate", estimated_pose_only=True),
+)
+
+
+def _explore(runs: Sequence[Run]) -> list[Run]:
+    return [r for r in runs if r.task == "explore"]
+
+
+def map_quality_table(runs: Sequence[Run], snapshot: int = 500) -> Table:
+    """Table I: map accuracy and IoU at step `snapshot` (ATE beside the noisy settings)."""
+    runs = _explore(runs)
+    table = grouped_table("I", f"Table I: exploration, map quality at T = {snapshot}", runs, MAP_METRICS,
+                          lambda r: r.setting, _setting_rank, snapshot)
+    table.notes[:0] = [LOCAL_POLICY_NOTE,
+                       "ATE (m): RMS translation error of the estimated trajectory over the whole episode."]
+    return table
+
+
+def coverage_table(runs: Sequence[Run], snapshot: int = 1000) -> Table:
+    """Table II: covered area (m² and % of the navigable-and-visible area) at step `snapshot`."""
+    runs = _explore(runs)
+    return grouped_table("II", f"Table II: exploration, area coverage at T = {snapshot}", runs, COVERAGE_METRICS,
+                         lambda r: r.setting, _setting_rank, snapshot)
+
+
+def pointnav_table(runs: Sequence[Run], key: str = "III", title: str = "") -> Table:
+    """Table III: point-goal success and SPL per episode set (and setting)."""
+    runs = [r for r in runs if r.task == "pointnav"]
+
+    def group(r: Run) -> str:
+        return r.episode_set if r.setting == "noise-free" else f"{r.episode_set}, {r.setting}"
+
+    def rank(g: str) -> tuple:
+        return ("hard" in g.split(",")[0], "noisy" in g, "slam" in g, g)
+
+    steps = sorted({r.config["eval"]["steps"] for r in runs})
+    title = title or f"Table III: point-goal navigation (T = {'/'.join(map(str, steps)) or '-'})"
+    table = grouped_table(key, title, runs, POINTNAV_METRICS, group, rank)
+    table.notes[:0] = [LOCAL_POLICY_NOTE, DIRECT_NOTE]
+    return table
+
+
+def episode_stats_table(stats: dict[str, dict]) -> Table:
+    """Table IV: episode statistics per episode set (`sim.episodes.table_iv_stats` of each)."""
+    columns = ["Episodes", "Scenes", "Avg GD (m)", "Avg GEDR", "Min GEDR"]
+    table = Table("IV", "Table IV: point-goal episode statistics (geodesic distance, geodesic / Euclidean)", columns)
+    for name, s in stats.items():
+        table.rows.append(Row(name, {"Episodes": s["count"], "Scenes": s["scenes"], "Avg GD (m)": s["avg_geodesic"],
+                                     "Avg GEDR": s["avg_gedr"], "Min GEDR": s["min_gedr"]}))
+        if s.get("difficulty"):
+            table.notes.append(f"{name}: difficulty counts {s['difficulty']}")
+    return table
+
+
+def comparison_tables(runs: Sequence[Run]) -> list[Table]:
+    """Runs side by side, one row per run directory (one table per task)."""
+    tables = []
+    for task in ("explore", "pointnav"):
+        chosen = [r for r in runs if r.task == task]
+        if not chosen:
+            continue
+        metrics: list[tuple[str, Metric, int | None]] = []
+        if task == "explore":
+            steps = sorted({int(s) for r in chosen for e in r.ok for s in (e.get("snapshots") or {})})
+            for t in steps:
+                metrics += [(f"{m.label} T={t}", m, t) for m in MAP_METRICS[:2] + COVERAGE_METRICS]
+        else:
+            metrics += [(m.label, m, None) for m in POINTNAV_METRICS[:2]]
+            metrics.append(("SoftSPL (%)", Metric("SoftSPL (%)", "soft_spl", 100.0), None))
+        metrics += [("ATE (m)", Metric("ATE (m)", "ate"), None), ("ms/step", Metric("ms/step", "ms_per_step"), None)]
+        columns = ["Method", "Planner", "Setting", "Set", "Episodes"] + [name for name, _, _ in metrics]
+        table = Table(f"compare-{task}", f"Runs compared: {task}", columns)
+        for r in chosen:
+            cells = {"Method": r.method, "Planner": r.planner, "Setting": r.setting, "Set": r.episode_set,
+                     "Episodes": f"{len(r.ok)}/{len(r.results)}"}
+            cells.update({name: r.stat(m, t) for name, m, t in metrics})
+            table.rows.append(Row(str(r.path), cells))
+        table.notes = [r.status_line() for r in chosen]
+        tables.append(table)
+    return tables
+
+
+# ----------------------------------------------------------------------------------------------
+# Provenance and files
+# ----------------------------------------------------------------------------------------------
+def _flatten(tree: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in tree.items():
+        name = f"{prefix}{k}"
+        out.update(_flatten(v, name + ".") if isinstance(v, dict) else {name: v})
+    return out
+
+
+def config_changes(config: dict) -> dict:
+    """Dotted keys of `config` that differ from the built-in defaults (what makes this run this run)."""
+    default = _flatten(Config().model_dump(mode="json"))
+    return {k: v for k, v in _flatten(config).items() if default.get(k) != v}
+
+
+def provenance(runs: Sequence[Run]) -> list[dict]:
+    return [{"dir": str(r.path), "command": r.command, "config_file": str(r.path / "config.yaml"),
+             "config": r.config, "changed": config_changes(r.config), "episodes": len(r.results),
+             "ok": len(r.ok), "errors": r.errors} for r in runs]
+
+
+def provenance_markdown(runs: Sequence[Run]) -> str:
+    lines = ["### Runs (command and config of each)", ""]
+    for r in runs:
+        changed = ", ".join(f"{k}={v}" for k, v in config_changes(r.config).items() if k != "eval.out")
+        lines.append(f"- `{r.path}` — {len(r.ok)}/{len(r.results)} episodes ok")
+        lines.append(f"  - command: `{r.command or '(not recorded: run unfinished)'}`")
+        lines.append(f"  - config: `{r.path / 'config.yaml'}` (differs from defaults in: {changed or 'nothing'})")
+        for e in r.errors[:3]:
+            lines.append(f"  - error: {e}")
+        if len(r.errors) > 3:
+            lines.append(f"  - ... and {len(r.errors) - 3} more errors (see episodes.jsonl)")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(path: str | Path, title: str, tables: Sequence[Table], runs: Sequence[Run], command: str = "",
+                 extra: dict | None = None, figures: Sequence[str | Path] = (),
+                 notes: Sequence[str] = ()) -> tuple[Path, Path]:
+    """Write PATH.md and PATH.json (tables, figures, notes such as runs not run, each run's command + config)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    md = [f"# {title}", ""]
+    if command:
+        md += [f"Produced by: `{command}`", ""]
+    md += ["Mean ± 95% confidence interval (Student t) over episodes.", ""]
+    for t in tables:
+        md += [t.markdown(), ""]
+    for f in figures:
+        rel = Path(f).relative_to(path.parent) if Path(f).is_relative_to(path.parent) else Path(f)
+        md.append(f"![{rel.stem}]({rel})")
+    if figures:
+        md.append("")
+    if notes:
+        md += ["### Not run / errors", ""] + [f"- {n}" for n in notes] + [""]
+    md.append(provenance_markdown(runs))
+    md_path, json_path = path.with_suffix(".md"), path.with_suffix(".json")
+    md_path.write_text("\n".join(md))
+    data = {"title": title, "command": command, "tables": [t.to_dict() for t in tables],
+            "figures": [str(f) for f in figures], "notes": list(notes), "runs": provenance(runs), **(extra or {})}
+    json_path.write_text(json.dumps(json_safe(data), indent=2, allow_nan=False))
+    return md_path, json_path
+
+
+def json_safe(obj):
+    """NaN / inf -> None and paths -> str, recursively: strict JSON that any reader accepts."""
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
