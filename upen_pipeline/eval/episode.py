@@ -74,9 +74,9 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
     every = config.eval.curve_every
     curve = {"step": [], "coverage_m2": [], "map_accuracy_m2": [], "iou_mean": []}
     for t in range(1, steps + 1):
-        action = agent.act(obs, gt_pose=between(start, env.ground_truth().pose))
+        action = agent.act(obs, gt_pose=true_rel[-1])
         obs, _, terminated, truncated, _ = env.step(action)
-        true_rel.append(between(start, env.ground_truth().pose))
+        true_rel.append(between(start, env.true_pose()))
         if on_step is not None:
             on_step(t, agent, env)
         if t in wanted:

@@ -91,10 +91,17 @@ class Controller:
     def bumps(self) -> np.ndarray:
         """(H, W) cells where recent forward moves were blocked; bumps expire after `bump_lifetime` steps
         (what blocked the robot may have been a map error that later observations correct)."""
+        return self._bumps_in(slice(0, self.spec.shape[0]), slice(0, self.spec.shape[1]))
+
+    def _bumps_in(self, rows: slice, cols: slice) -> np.ndarray:
+        """The bump mask of one window only: the per-step field never needs the whole map."""
         self._bumps = [b for b in self._bumps if self.steps - b[0] < self.config.bump_lifetime]
-        mask = np.zeros(self.spec.shape, dtype=bool)
-        for _, rows, cols in self._bumps:
-            mask[rows, cols] = True
+        mask = np.zeros((rows.stop - rows.start, cols.stop - cols.start), dtype=bool)
+        for _, r, c in self._bumps:
+            r0, r1 = max(r.start, rows.start) - rows.start, min(r.stop, rows.stop) - rows.start
+            c0, c1 = max(c.start, cols.start) - cols.start, min(c.stop, cols.stop) - cols.start
+            if r1 > r0 and c1 > c0:
+                mask[r0:r1, c0:c1] = True
         return mask
 
     def act(self, occupied: np.ndarray, pose: np.ndarray, target_xy: np.ndarray) -> ControlOutput:
@@ -105,7 +112,7 @@ class Controller:
         target_xy = np.asarray(target_xy, dtype=float)
         if np.hypot(*(target_xy - pose[:2])) <= cfg.reach_tolerance:
             return ControlOutput(Action.STOP, reached=True, reachable=True)
-        waypoint = self.waypoint(occupied | self.bumps, pose, target_xy)
+        waypoint = self.waypoint(occupied, pose, target_xy)
         if waypoint is None:
             return ControlOutput(Action.STOP, reached=False, reachable=False)
         bearing = wrap_angle(np.arctan2(waypoint[1] - pose[1], waypoint[0] - pose[0]) - pose[2])
@@ -124,7 +131,7 @@ class Controller:
     def waypoint(self, occupied: np.ndarray, pose: np.ndarray, target_xy: np.ndarray) -> np.ndarray | None:
         """The point `lookahead_cells` down the geodesic field from the agent, or None if unreachable.
 
-        Obstacles are inflated by the robot radius only inside the window the field needs.
+        Obstacles (the map's and the recent bumps) are inflated by the robot radius only inside the window the field needs.
         """
         spec, cfg = self.spec, self.config
         agent_rc, target_rc = spec.world_to_cell(pose[:2]), spec.world_to_cell(target_xy)
@@ -136,7 +143,9 @@ class Controller:
             a, t = agent_rc - lo, target_rc - lo
             if not (0 <= t[0] < hi[0] - lo[0] and 0 <= t[1] < hi[1] - lo[1]):
                 return None
-            window = free_space(occupied[lo[0] : hi[0], lo[1] : hi[1]], cfg.robot_radius / spec.resolution, [a, t])
+            rows, cols = slice(lo[0], hi[0]), slice(lo[1], hi[1])
+            blocked = occupied[rows, cols] | self._bumps_in(rows, cols)
+            window = free_space(blocked, cfg.robot_radius / spec.resolution, [a, t])
             distance = _geodesic_field(window, t, spec.resolution)
             if np.isfinite(distance[a[0], a[1]]):
                 break

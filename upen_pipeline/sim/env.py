@@ -195,6 +195,12 @@ class UpenEnv(gym.Env):
         return obs
 
     # ----- evaluation-only access ---------------------------------------------------------------
+    def true_pose(self) -> np.ndarray:
+        """The robot's true pose, for evaluation only (cheap enough to ask every step)."""
+        if self._robot is None:
+            raise RuntimeError("UpenEnv.true_pose() called before reset()")
+        return self._robot.pose
+
     def ground_truth(self) -> GroundTruth:
         if self._robot is None:
             raise RuntimeError("UpenEnv.ground_truth() called before reset()")
