@@ -124,3 +124,22 @@ def test_an_empty_or_invalid_depth_frame_leaves_the_maps_unchanged(bad):
     np.testing.assert_array_equal(agent.observed.observed, observed)
     np.testing.assert_array_equal(agent.observed.logodds, logodds)
     assert np.isfinite(agent.maps.mean_and_variance()[1]).all()
+
+
+def test_planning_window_holds_everything_known_the_agent_and_the_goal():
+    cfg = load_config("pointnav", SMALL + ["policy.method=upen", "eval.steps=30"])
+    env = UpenEnv(cfg, "pointnav", scenes=SCENES)
+    agent = Agent(cfg, "pointnav", ensemble=untrained_ensemble(cfg))
+    run_episode(cfg, "pointnav", pointnav_episode(env), env=env, agent=agent)
+    rows, cols = agent.planning_window()
+    known = agent.observed.observed | agent.maps.predicted
+    assert known.sum() > 0 and known[rows, cols].sum() == known.sum()
+    margin = round(cfg.planner.window_margin / cfg.mapping.resolution)
+    for xy in (agent.pose[:2], agent.goal):
+        r, c = agent.spec.world_to_cell(xy)
+        assert rows.start + margin <= r < rows.stop - margin and cols.start + margin <= c < cols.stop - margin
+    assert (rows.stop - rows.start) * (cols.stop - cols.start) < known.size  # smaller than the map
+    # The plan made in the window lies in it.
+    plan = agent._make_plan()
+    r, c = agent.spec.world_to_cell(plan.path).T
+    assert (r >= rows.start).all() and (r < rows.stop).all() and (c >= cols.start).all() and (c < cols.stop).all()

@@ -168,11 +168,13 @@ class Agent:
         method = self.config.policy.method
         self.plans_made += 1
         plan = None
+        rows, cols = window = self.planning_window()
+        spec = window_spec(self.spec, rows, cols)
         if self.task == "explore":
             if method == "upen":
-                mean, variance = self.maps.mean_and_variance()
-                unknown = ~(self.maps.predicted | self.observed.observed)
-                plan = self.upen.explore(mean[1], unknown, variance, self.pose, self._seed())
+                mean, variance = self.maps.mean_and_variance(window)
+                unknown = ~(self.maps.predicted[window] | self.observed.observed[window])
+                plan = self.upen.explore(mean[1], unknown, variance, self.pose, self._seed(), spec=spec)
                 if plan is not None:
                     self.uncertainty_log.append(max(plan.scores))
             if plan is None and method in ("upen", "fbe"):
@@ -181,18 +183,35 @@ class Agent:
                 plan = self._random_plan()
         else:
             if method in PREDICTING_METHODS:
-                members = self.maps.member_probabilities()
+                members = self.maps.member_probabilities(window)
                 occupancy = members[:, 1].mean(axis=0)
-                unknown = ~(self.maps.predicted | self.observed.observed)
-                plan = self.upen.pointnav(occupancy, unknown, members[:, 1], self.pose, self.goal, self._seed())
+                unknown = ~(self.maps.predicted[window] | self.observed.observed[window])
+                plan = self.upen.pointnav(occupancy, unknown, members[:, 1], self.pose, self.goal, self._seed(),
+                                          spec=spec)
             if plan is None:
-                probs = self.observed.probabilities()
-                plan = self.direct.pointnav(probs[1], ~self.observed.observed, self.pose, self.goal, self._seed())
+                probs = self.observed.probabilities(window)
+                plan = self.direct.pointnav(probs[1], ~self.observed.observed[window], self.pose, self.goal,
+                                            self._seed(), spec=spec)
             if plan is None:
                 plan = Plan(stg=self.goal.copy(), path=np.array([self.pose[:2], self.goal]), reason="straight to goal")
         if plan is None:
             self.plan_failures += 1
         return plan
+
+    def planning_window(self) -> tuple[slice, slice]:
+        """The box of every cell the agent knows (observed or predicted), its own cell and the goal's,
+        plus `planner.window_margin`: outside it the map is uniform unknown, so planners gain nothing
+        from sampling there, and every map query, inflation and search shrinks to the box."""
+        points = [self.spec.world_to_cell(self.pose[:2])]
+        if self.goal is not None:
+            points.append(np.clip(self.spec.world_to_cell(self.goal), 0, np.array(self.spec.shape) - 1))
+        lo, hi = np.min(points, axis=0), np.max(points, axis=0) + 1
+        for box in (self.observed.touched.box, self.maps.touched.box if self.maps is not None else None):
+            if box is not None:
+                lo, hi = np.minimum(lo, [box[0], box[2]]), np.maximum(hi, [box[1], box[3]])
+        margin = int(round(self.config.planner.window_margin / self.spec.resolution))
+        lo, hi = np.maximum(lo - margin, 0), np.minimum(hi + margin, self.spec.shape)
+        return slice(int(lo[0]), int(hi[0])), slice(int(lo[1]), int(hi[1]))
 
     def known_window(self, margin: int = 12) -> tuple[slice, slice]:
         """The bounding box of every observed cell (plus a margin): all that planning needs to look at."""

@@ -101,6 +101,7 @@ class PlannerConfig(_Section):
     time_limit: float = Field(2.0, gt=0.0)  # a safety cap: the iteration bound should stop solves (determinism)
     occupied_threshold: float = Field(0.5, gt=0.0, lt=1.0)
     unknown_is_free: bool = True
+    window_margin: float = Field(1.5, ge=0.0)  # m planned beyond the known part of the map
 
 
 class PolicyConfig(_Section):

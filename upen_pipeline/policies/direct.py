@@ -15,10 +15,12 @@ class DirectPolicy:
         self.spec, self.params = spec, params
         self.robot_radius, self.occupied_threshold = robot_radius, occupied_threshold
 
-    def pointnav(self, observed_occupancy, unknown, pose, goal_xy, seed: int) -> Plan | None:
-        p = self.params
+    def pointnav(self, observed_occupancy, unknown, pose, goal_xy, seed: int,
+                 spec: GridSpec | None = None) -> Plan | None:
+        """`spec`: the grid the arrays cover (default the policy's; the agent passes a window of it)."""
+        p, spec = self.params, spec or self.spec
         space = GridPlanningSpace(
-            observed_occupancy, self.spec.origin_xy, self.spec.resolution, self.robot_radius,
+            observed_occupancy, spec.origin_xy, spec.resolution, self.robot_radius,
             occupied_threshold=self.occupied_threshold, unknown=unknown, unknown_is_free=True,
         )
         paths = paths_to_goal(space, pose[:2], goal_xy, k=p.candidates, planner=p.planner, seed=seed,

@@ -108,15 +108,16 @@ class UpenPolicy:
         self.robot_radius, self.occupied_threshold = robot_radius, occupied_threshold
         self.calls = 0
 
-    def _space(self, occupancy: np.ndarray, unknown: np.ndarray) -> GridPlanningSpace:
+    def _space(self, occupancy: np.ndarray, unknown: np.ndarray, spec: GridSpec) -> GridPlanningSpace:
         return GridPlanningSpace(
-            occupancy, self.spec.origin_xy, self.spec.resolution, self.robot_radius,
+            occupancy, spec.origin_xy, spec.resolution, self.robot_radius,
             occupied_threshold=self.occupied_threshold, unknown=unknown, unknown_is_free=True,
         )
 
-    def explore(self, occupancy, unknown, variance, pose, seed: int) -> Plan | None:
-        p = self.params
-        space = self._space(occupancy, unknown)
+    def explore(self, occupancy, unknown, variance, pose, seed: int, spec: GridSpec | None = None) -> Plan | None:
+        """`spec`: the grid the arrays cover (default the policy's; the agent passes a window of it)."""
+        p, spec = self.params, spec or self.spec
+        space = self._space(occupancy, unknown, spec)
         self.calls += 1
         try:
             branches = exploration_branches(space, pose[:2], k=p.candidates, max_length=p.branch_length, seed=seed,
@@ -125,18 +126,18 @@ class UpenPolicy:
             if "does not grow a single tree" not in str(e):
                 raise
             branches = self._ring_branches(space, pose, seed)
-        scores = [mean_along(variance, b, self.spec) for b in branches]
+        scores = [mean_along(variance, b, spec) for b in branches]
         if branches and max(scores) > p.min_uncertainty:
             best = int(np.argmax(scores))
             return Plan(stg=branches[best][-1], path=branches[best], candidates=branches, scores=scores,
                         reason="max mean uncertainty")
         # The agent has seen everything within reach of a branch (its depth reaches 3 m, a branch
         # 2.5 m): look farther, with paths to the most uncertain places, scored the same way.
-        return self._uncertain_places(space, variance, pose, seed)
+        return self._uncertain_places(space, variance, pose, seed, spec)
 
-    def _uncertain_places(self, space: GridPlanningSpace, variance, pose, seed: int) -> Plan | None:
+    def _uncertain_places(self, space: GridPlanningSpace, variance, pose, seed: int, spec: GridSpec) -> Plan | None:
         p = self.params
-        goals = uncertainty_peaks(variance, self.spec, pose, p.candidates, p.min_uncertainty, space)
+        goals = uncertainty_peaks(variance, spec, pose, p.candidates, p.min_uncertainty, space)
         paths = []
         for i, goal in enumerate(goals):
             found = paths_to_goal(space, pose[:2], goal, k=1, planner=p.planner, seed=seed + i,
@@ -145,7 +146,7 @@ class UpenPolicy:
                 paths.append(found[0].path)
         if not paths:
             return None
-        scores = [mean_along(variance, q, self.spec) for q in paths]
+        scores = [mean_along(variance, q, spec) for q in paths]
         best = int(np.argmax(scores))
         if not scores[best] > p.min_uncertainty:
             return None  # nothing uncertain anywhere reachable: the caller falls back to frontiers
@@ -180,9 +181,10 @@ class UpenPolicy:
                 branches.append(path)
         return branches
 
-    def pointnav(self, occupancy, unknown, member_occupancy, pose, goal_xy, seed: int) -> Plan | None:
-        p = self.params
-        space = self._space(occupancy, unknown)
+    def pointnav(self, occupancy, unknown, member_occupancy, pose, goal_xy, seed: int,
+                 spec: GridSpec | None = None) -> Plan | None:
+        p, spec = self.params, spec or self.spec
+        space = self._space(occupancy, unknown, spec)
         paths = paths_to_goal(space, pose[:2], goal_xy, k=p.candidates, planner=p.planner, seed=seed,
                               max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
                               goal_bias=p.goal_bias)
@@ -190,7 +192,7 @@ class UpenPolicy:
         self.calls += 1
         if not paths:
             return None
-        scores, _ = ucb_scores(member_occupancy, paths, self.spec, p)
+        scores, _ = ucb_scores(member_occupancy, paths, spec, p)
         best = int(np.argmin(scores))
         stg = point_at_distance(paths[best], p.stg_distance)
         return Plan(stg=stg, path=paths[best], candidates=paths, scores=scores, reason="ucb")
