@@ -16,6 +16,7 @@ import numpy as np
 from upen_pipeline.config import Config
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.localization import get_localization
+from upen_pipeline.mapping.anchoring import MapAnchors
 from upen_pipeline.mapping.fusion import EnsembleMaps, ObservedMap
 from upen_pipeline.mapping.grid import window_spec
 from upen_pipeline.mapping.projection import DepthProjector
@@ -84,6 +85,10 @@ class Agent:
             if self.uses_prediction else None
         )
         self.occupied = np.zeros(self.spec.shape, dtype=bool)
+        s = self.config.slam
+        # Only a pose estimate that revises its past needs the record to rebuild the maps.
+        self.anchors = (MapAnchors(s.reanchor_distance, np.deg2rad(s.reanchor_angle_deg))
+                        if self.localization.name == "slam" and s.reanchor else None)
         self.pose = self.localization.reset()
         self.trajectory = [self.pose.copy()]
         self.controller.reset()
@@ -111,17 +116,24 @@ class Agent:
         self.controller.notice_motion(self.pose)
 
         # Points are binned straight into map cells: no resampling of a rotated egocentric grid.
-        seen = self.projector.project_to_map(depth, self.pose, self.spec)
-        t = self.timer.add("projection", t)
-        if seen.observed.any():
-            rows, cols = self.observed.fuse_window(seen.rows, seen.cols, seen.probs, seen.observed)
-            self.occupied[rows, cols] = self.observed.classes((rows, cols)) == 1
+        if self.anchors is not None:
+            depth = self.anchors.add_frame(self.steps, depth, self.pose)
+        self._fuse_frame(depth, self.pose)
         t = self.timer.add("fusion", t)
 
         if self.uses_prediction and self.steps % self.config.predictor.predict_every == 0:
             crop = self.observed.egocentric(self.pose)
-            self.maps.update(self.ensemble.predict(crop), self.pose)
+            prediction = self.ensemble.predict(crop)
+            self.maps.update(prediction, self.pose)
+            if self.anchors is not None:
+                self.anchors.add_prediction(self.steps, prediction, keep=self.localization.at_keyframe())
             t = self.timer.add("prediction", t)
+
+        if self.anchors is not None and self.localization.loop_closed():
+            trajectory = self.localization.trajectory()
+            if self.anchors.needs_replay(trajectory):
+                self._reanchor(trajectory)
+                t = self.timer.add("reanchor", t)
 
         if self._reached_frontier():
             self.frontier.mark_unreachable(self.plan.stg)
@@ -137,6 +149,34 @@ class Agent:
         self.since_plan += 1
         self.last_action = action
         return action
+
+    # -- mapping -------------------------------------------------------------------------------
+    def _fuse_frame(self, depth: np.ndarray, pose) -> None:
+        # Points are binned straight into map cells: no resampling of a rotated egocentric grid.
+        seen = self.projector.project_to_map(depth, pose, self.spec)
+        if seen.observed.any():
+            rows, cols = self.observed.fuse_window(seen.rows, seen.cols, seen.probs, seen.observed)
+            self.occupied[rows, cols] = self.observed.classes((rows, cols)) == 1
+
+    def _reanchor(self, trajectory: np.ndarray) -> None:
+        """A loop closure moved past poses: rebuild the maps with everything at its corrected pose."""
+        self.observed = ObservedMap(self.spec, self.config.mapping)
+        self.occupied[:] = False
+        fuse_prediction = None
+        if self.maps is not None:
+            self.maps = EnsembleMaps(self.spec, self.config.predictor, members=self.ensemble.members,
+                                     observed=self.observed)
+            weight = self.config.predictor.prediction_weight
+
+            def fuse_prediction(probs, pose, stands_for):
+                self.maps.update(probs, pose, weight=weight * stands_for)
+
+        self.anchors.replay(trajectory, self._fuse_frame, fuse_prediction)
+        self.pose = np.asarray(trajectory[-1], dtype=float)
+
+    def corrected_trajectory(self) -> np.ndarray:
+        """(N, 3) the agent's poses as its localization now estimates them (a pose graph revises the past)."""
+        return self.localization.trajectory() if self.localization.name == "slam" else np.array(self.trajectory)
 
     def belief_classes(self) -> np.ndarray:
         """(H, W) labels of the agent's map: the ensemble mean where it predicts, else the observations."""

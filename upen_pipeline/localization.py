@@ -60,7 +60,7 @@ class SlamPose:
 
     def reset(self) -> np.ndarray:
         self.frontend.reset(np.zeros(3))
-        self.pose = np.zeros(3)
+        self.pose, self.last = np.zeros(3), None
         return self.pose
 
     def first_frame(self, depth) -> None:
@@ -70,6 +70,17 @@ class SlamPose:
         self.last = self.frontend.step(np.asarray(odometry, dtype=float), depth, action)
         self.pose = np.asarray(self.last.pose, dtype=float)
         return self.pose
+
+    def at_keyframe(self) -> bool:
+        """Whether the latest frame became a keyframe (the first frame always does)."""
+        return True if self.last is None else bool(self.last.keyframe)
+
+    def loop_closed(self) -> bool:
+        return self.last is not None and bool(self.last.loop_closed)
+
+    def trajectory(self) -> np.ndarray:
+        """(N, 3) every step's pose as the pose graph now estimates it (step 0 first)."""
+        return self.frontend.trajectory()
 
 
 def slam_config(config: Config):

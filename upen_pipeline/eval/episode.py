@@ -107,7 +107,10 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
         "steps": truth.steps,
         "collisions": truth.collisions,
         "path_length": truth.path_length,
-        "ate": metrics.ate(estimated, true),
+        "ate": metrics.ate(estimated, true),  # the poses the agent acted and mapped with, online
+        # As a SLAM evaluation reports it: the final estimate of the whole trajectory.
+        "ate_final": metrics.ate(agent.corrected_trajectory()[: len(true)], true),
+        "reanchors": agent.anchors.replays if agent.anchors is not None else 0,
         "final_heading_error_deg": metrics.heading_error_deg(estimated[-1, 2], true[-1, 2]),
         "plans": agent.plans_made,
         "plan_failures": agent.plan_failures,

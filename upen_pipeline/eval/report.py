@@ -246,7 +246,9 @@ def grouped_table(
 MAP_METRICS = (
     Metric("Map Acc (m²)", "map_accuracy_m2", snapshot=True),
     Metric("IoU (%)", "iou_mean", snapshot=True),
+    Metric("Obs Acc (m²)", "map_accuracy_observed_m2", snapshot=True),
     Metric("ATE (m)", "ate", estimated_pose_only=True),
+    Metric("ATE final (m)", "ate_final", estimated_pose_only=True),
 )
 COVERAGE_METRICS = (
     Metric("Cov (m²)", "coverage_m2", snapshot=True),
@@ -269,7 +271,11 @@ def map_quality_table(runs: Sequence[Run], snapshot: int = 500) -> Table:
     table = grouped_table("I", f"Table I: exploration, map quality at T = {snapshot}", runs, MAP_METRICS,
                           lambda r: r.setting, _setting_rank, snapshot)
     table.notes[:0] = [LOCAL_POLICY_NOTE,
-                       "ATE (m): RMS translation error of the estimated trajectory over the whole episode."]
+                       "Obs Acc (m²): the same map accuracy for the observed-only map (no prediction), so "
+                       "Map Acc - Obs Acc is the correct area the predictor adds.",
+                       "ATE (m): RMS translation error over the whole episode of the poses the agent mapped and "
+                       "acted with at each step; ATE final: of the whole trajectory as the pose graph estimates it "
+                       "at the end (the usual SLAM figure; equal to ATE for odometry)."]
     return table
 
 

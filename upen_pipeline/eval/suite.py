@@ -188,10 +188,11 @@ def make_plan(size: SuiteSize, out: Path, noisy: bool = False, seed: int = 0, ba
             for mode in ("odometry", "slam"):
                 add(f"explore-{method}-noisy-{mode}", "explore", "explore", method, "noisy", "explore", n_explore,
                     size.explore_steps, [snaps, f"slam.mode={mode}"])
-        for method in size.noisy_pointnav_methods:
-            add(f"pointnav-hard-{method}-noisy-slam", "pointnav", "pointnav", method, "noisy", "pointnav-hard",
-                size.noisy_pointnav_episodes, size.pointnav_steps,
-                ["eval.episode_set=pointnav-hard", f"eval.snapshots=[{size.pointnav_steps}]"])
+        for method in size.noisy_pointnav_methods:  # noise-free beside noisy, on the same episodes
+            for name, config in ((f"pointnav-hard-{method}", "pointnav"),
+                                 (f"pointnav-hard-{method}-noisy-slam", "noisy")):
+                add(name, "pointnav", "pointnav", method, config, "pointnav-hard", size.noisy_pointnav_episodes,
+                    size.pointnav_steps, ["eval.episode_set=pointnav-hard", f"eval.snapshots=[{size.pointnav_steps}]"])
     else:
         for set_name in ("pointnav", "pointnav-hard"):
             for method in size.pointnav_methods:

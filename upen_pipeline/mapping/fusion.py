@@ -230,8 +230,10 @@ class EnsembleMaps:
         self.predicted = np.zeros(global_spec.shape, dtype=bool)
         self.touched = _TouchedBox()
 
-    def update(self, member_probs, pose, order: int = 1) -> Window:
-        """Fuse the members' egocentric predictions (N, 3, h, w) made at `pose`; returns the window."""
+    def update(self, member_probs, pose, order: int = 1, weight: float | None = None) -> Window:
+        """Fuse the members' egocentric predictions (N, 3, h, w) made at `pose`; returns the window.
+
+        `weight` overrides `prediction_weight` (re-anchoring replays one prediction for several)."""
         member_probs = _check_probs(member_probs, "member_probs")
         if member_probs.ndim != 4 or member_probs.shape[0] != self.members:
             raise ValueError(
@@ -247,7 +249,8 @@ class EnsembleMaps:
         if valid.any():
             window = self.logodds[:, :, rows, cols]  # a view: fused in place
             # Cells outside the footprint get 0 evidence; renormalising normalised log-odds is a no-op.
-            window[:, 1:] += np.float32(self.config.prediction_weight) * resampled.reshape(n, 2, *valid.shape)
+            w = self.config.prediction_weight if weight is None else weight
+            window[:, 1:] += np.float32(w) * resampled.reshape(n, 2, *valid.shape)
             window -= window.max(axis=1, keepdims=True)
             np.clip(window, -self.config.prediction_clamp, 0.0, out=window)
             self.predicted[rows, cols] |= valid
