@@ -156,10 +156,14 @@ def test_suite_plan_runs_one_directory_per_task_method_setting(tmp_path):
     by_name = {r.name: r for r in noisy.runs}
     assert {"explore-fbe", "explore-upen-noisy-odometry", "explore-fbe-noisy-slam"} <= set(by_name)
     cfg = run_cli.configure(run_cli.build_parser().parse_args(by_name["explore-upen-noisy-slam"].argv))
-    assert (cfg.slam.mode, cfg.noise.odometry, cfg.noise.actuation, cfg.eval.steps) == ("slam", True, True, 1000)
-    assert cfg.eval.snapshots == [500, 1000] and cfg.eval.out == str(tmp_path / "explore-upen-noisy-slam")
+    assert (cfg.slam.mode, cfg.noise.odometry, cfg.noise.actuation, cfg.eval.steps) == ("slam", True, True, 500)
+    assert cfg.eval.snapshots == [500] and cfg.eval.out == str(tmp_path / "explore-upen-noisy-slam")
     cfg = run_cli.configure(run_cli.build_parser().parse_args(by_name["pointnav-hard-direct-noisy-slam"].argv))
     assert (cfg.eval.task, cfg.eval.episode_set, cfg.policy.method) == ("pointnav", "pointnav-hard", "direct")
+    free = run_cli.configure(run_cli.build_parser().parse_args(by_name["pointnav-hard-direct"].argv))
+    assert (free.slam.mode, free.noise.odometry) == ("gt", False)  # noise-free, on the same episode file
+    assert by_name["pointnav-hard-direct"].argv[by_name["pointnav-hard-direct"].argv.index("--episode-file") + 1] == \
+        by_name["pointnav-hard-direct-noisy-slam"].argv[by_name["pointnav-hard-direct-noisy-slam"].argv.index("--episode-file") + 1]
 
 
 @pytest.mark.slow

@@ -223,6 +223,8 @@ def grouped_table(
         for m in metrics:
             if m.estimated_pose_only and not estimated:
                 continue
+            if not any(r.values(m, snapshot) for r in runs if group_of(r) == g):
+                continue  # e.g. a metric that runs older than it never recorded
             name = f"{m.label} [{g}]"
             columns.append(name)
             where[(g, m.label)] = name

@@ -68,10 +68,11 @@ class SuiteSize:
 # jobs): T=1000 exploration ~65 s per episode for FBE / random walk, ~170 s for UPEN; point-goal 5-50 s
 # per episode, but ~220 s for one that fails (it replans every step until T=500). `full` took ~44 min
 # at 8 / 10 episodes: 6 / 8 is ~30 min there, less on a quiet machine. The noisy suite runs six
-# exploration runs (noise-free, odometry, slam x FBE, UPEN), so it gets fewer episodes per run.
+# exploration runs (noise-free, odometry, slam x FBE, UPEN) to T = 500 only and four point-goal runs
+# (direct, UPEN x noise-free, slam), 10 episodes each: the sizes the noisy-setting targets are set on.
 SIZES = {
     "full": SuiteSize("full", explore_episodes=6, explore_steps=1000, snapshots=(500, 1000), pointnav_episodes=8,
-                      pointnav_steps=500, noisy_explore_episodes=4, noisy_pointnav_episodes=6),
+                      pointnav_steps=500, noisy_explore_episodes=10, noisy_pointnav_episodes=10),
     "quick": SuiteSize("quick", explore_episodes=1, explore_steps=40, snapshots=(20, 40), pointnav_episodes=1,
                        pointnav_steps=40, noisy_explore_episodes=1, noisy_pointnav_episodes=1,
                        explore_methods=("fbe", "upen"), backend="serial"),
@@ -180,14 +181,17 @@ def make_plan(size: SuiteSize, out: Path, noisy: bool = False, seed: int = 0, ba
 
     explore_methods = size.noisy_explore_methods if noisy else size.explore_methods
     n_explore = size.noisy_explore_episodes if noisy else size.explore_episodes
+    explore_steps = size.snapshots[0] if noisy else size.explore_steps  # the noisy half of Table I only
+    if noisy:
+        snaps = f"eval.snapshots=[{size.snapshots[0]}]"
     for method in explore_methods:  # noise-free Tables I / II (beside the noisy numbers with --noisy)
         add(f"explore-{method}", "explore", "explore", method, "explore", "explore", n_explore,
-            size.explore_steps, [snaps])
+            explore_steps, [snaps])
     if noisy:
         for method in size.noisy_explore_methods:
             for mode in ("odometry", "slam"):
                 add(f"explore-{method}-noisy-{mode}", "explore", "explore", method, "noisy", "explore", n_explore,
-                    size.explore_steps, [snaps, f"slam.mode={mode}"])
+                    explore_steps, [snaps, f"slam.mode={mode}"])
         for method in size.noisy_pointnav_methods:  # noise-free beside noisy, on the same episodes
             for name, config in ((f"pointnav-hard-{method}", "pointnav"),
                                  (f"pointnav-hard-{method}-noisy-slam", "noisy")):
@@ -304,6 +308,8 @@ def build_report(suite_dir: str | Path) -> tuple[Path, Path]:
     explore = [r for r in runs if r.task == "explore"]
     pointnav = [r for r in runs if r.task == "pointnav"]
     t_map, t_cov = size["snapshots"]
+    if meta.get("noisy"):
+        t_cov = t_map  # the noisy suite runs exploration to Table I's step only
     tables = []
     if explore:
         tables += [report.map_quality_table(explore, t_map), report.coverage_table(explore, t_cov)]
