@@ -1,8 +1,8 @@
-# Training of the shipped occupancy-predictor ensemble (`make train`). Sized for ~1 h on 2 CPU cores:
-# data generation ~10 min (2 workers), 4 members x <= ~10 min each.
+# Training of the shipped occupancy-predictor ensemble (`make train`). Sized for < 1 h on 2 CPU cores:
+# data generation ~11 min (2 workers), 4 members x <= 18 min each (2 at a time; early stopping ends them at ~9).
 include: default.yaml
 seed: 0
-predictor: {members: 4, base_channels: 16, downsample: 2, threads: 2}
+predictor: {members: 4, base_channels: 8, downsample: 2, threads: 2}
 train:
   train_scenes: 60
   val_scenes: 10
@@ -21,6 +21,6 @@ train:
   max_epochs: 30
   patience: 3
   mirror_augment: true
-  max_minutes: 20
+  max_minutes: 36
   checkpoint: runs/train/checkpoint.pt
   out: upen_pipeline/weights/occupancy_ensemble.safetensors

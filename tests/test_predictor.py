@@ -168,8 +168,8 @@ def test_truncated_file_is_reported(saved):
 
 def test_wrong_architecture_and_members_are_reported(tmp_path, saved):
     _, path = saved
-    with pytest.raises(ValueError, match="base_channels 16 in file != 8 expected"):
-        load_weights(path, expected=Architecture(base_channels=8))
+    with pytest.raises(ValueError, match="base_channels 8 in file != 16 expected"):
+        load_weights(path, expected=Architecture(base_channels=16))
     with pytest.raises(ValueError, match="2 ensemble members, the config asks for 4"):
         load_weights(path, members=4)
     with pytest.raises(FileNotFoundError, match="does not exist"):
@@ -181,11 +181,11 @@ def test_tensors_not_matching_their_metadata_are_reported(tmp_path):
 
     from upen_pipeline.mapping.predictor import payload_sha256
 
-    small = pack_members([init_model(Architecture(base_channels=8), seed=0)])
+    small = pack_members([init_model(Architecture(base_channels=4), seed=0)])
     path = tmp_path / "small.safetensors"
     save_weights(small, path)
     meta = read_metadata(path)
-    meta["architecture"] = ARCH.to_json()  # claims base 16, holds base-8 tensors
+    meta["architecture"] = ARCH.to_json()  # claims base 8, holds base-4 tensors
     tensors = load_file(str(path))
     assert meta["payload_sha256"] == payload_sha256(tensors)
     save_file(tensors, str(path), metadata=meta)

@@ -83,7 +83,7 @@ class MappingConfig(_Section):
 class PredictorConfig(_Section):
     enabled: bool = True
     members: int = Field(4, ge=1)
-    base_channels: int = Field(16, ge=4)
+    base_channels: int = Field(8, ge=4)
     downsample: int = Field(2, ge=1)  # predict at resolution * downsample, upsample back
     weights: str = "default"  # "default" = the shipped ensemble, else a .safetensors path
     predict_every: int = Field(1, ge=1)

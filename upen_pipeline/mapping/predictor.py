@@ -5,10 +5,13 @@ free), agent at cell (H//2, W//2) facing +col. Output: 3-class logits for the wh
 
 Size and resolution (chosen for a 2-core CPU): the 5 cm crop is average-pooled by `downsample`
 (default 2 -> 80x80 cells of 10 cm), run through a UNet with `levels` (3) poolings and
-`base_channels` (16) channels at the top, channels doubling per level up to `max_channels` (64), and
+`base_channels` (8) channels at the top, channels doubling per level up to `max_channels` (64), and
 the logits are bilinearly upsampled back to the crop. Pooling costs little accuracy (walls are
 10-20 cm thick; the observed input is blurry beyond a few metres anyway) and cuts compute ~4x; three
 levels reach 10x10 cells of 80 cm at the bottleneck, so the receptive field spans the whole 8 m crop.
+Base 8 rather than 16: the 4-member ensemble takes 12.7 instead of 29.8 ms on one thread, and trained
+to early stopping it is as good on val hidden cells (86.6 % accuracy, 59.1 mean IoU, against 86.5 /
+58.0 for base 16 cut short by the time budget).
 
 The ensemble: every layer is a grouped convolution with groups = N, so member i owns channel block i
 of every tensor. One forward pass over the input repeated N times gives all members' logits, which
@@ -46,7 +49,7 @@ class Architecture:
 
     in_channels: int = NUM_CLASSES
     num_classes: int = NUM_CLASSES
-    base_channels: int = 16
+    base_channels: int = 8
     max_channels: int = 64
     levels: int = 3
     downsample: int = 2
