@@ -143,3 +143,7 @@ def test_planning_window_holds_everything_known_the_agent_and_the_goal():
     plan = agent._make_plan()
     r, c = agent.spec.world_to_cell(plan.path).T
     assert (r >= rows.start).all() and (r < rows.stop).all() and (c >= cols.start).all() and (c < cols.stop).all()
+    # Cells the observations call occupied are occupied for the planner too, whatever the prediction.
+    window = (rows, cols)
+    blocked = agent._blocked(np.zeros(agent.occupied[window].shape, np.float32), window)
+    assert agent.occupied[window].any() and (blocked == agent.occupied[window]).all()

@@ -154,6 +154,16 @@ def test_controller_reports_an_unreachable_target():
     assert out.action == Action.STOP and not out.reachable and not out.reached
 
 
+def test_controller_searches_no_farther_than_its_bounds():
+    occupied = np.zeros(SPEC.shape, bool)
+    occupied[0:90, 58:62] = True  # open at the top, rows 90-119
+    agent, goal = np.array([1.0, 1.0, 0.0]), np.array([5.0, 1.0])
+    assert Controller(SPEC).act(occupied, agent, goal, bounds=(slice(0, 120), slice(0, 120))).reachable
+    # The way round lies outside the bounds: reported unreachable, without searching the whole map.
+    out = Controller(SPEC).act(occupied, agent, goal, bounds=(slice(0, 80), slice(0, 120)))
+    assert out.action == Action.STOP and not out.reachable
+
+
 def test_blocked_forward_moves_mark_a_bump_and_free_space_keeps_obstacles():
     c = Controller(SPEC)
     pose = np.array([3.0, 3.0, 0.0])

@@ -214,7 +214,8 @@ class Agent:
             if method == "upen":
                 mean, variance = self.maps.mean_and_variance(window)
                 unknown = ~(self.maps.predicted[window] | self.observed.observed[window])
-                plan = self.upen.explore(mean[1], unknown, variance, self.pose, self._seed(), spec=spec)
+                plan = self.upen.explore(self._blocked(mean[1], window), unknown, variance, self.pose, self._seed(),
+                                         spec=spec)
                 if plan is not None:
                     self.uncertainty_log.append(max(plan.scores))
             if plan is None and method in ("upen", "fbe"):
@@ -224,7 +225,7 @@ class Agent:
         else:
             if method in PREDICTING_METHODS:
                 members = self.maps.member_probabilities(window)
-                occupancy = members[:, 1].mean(axis=0)
+                occupancy = self._blocked(members[:, 1].mean(axis=0), window)
                 unknown = ~(self.maps.predicted[window] | self.observed.observed[window])
                 plan = self.upen.pointnav(occupancy, unknown, members[:, 1], self.pose, self.goal, self._seed(),
                                           spec=spec)
@@ -237,6 +238,11 @@ class Agent:
         if plan is None:
             self.plan_failures += 1
         return plan
+
+    def _blocked(self, occupancy: np.ndarray, window) -> np.ndarray:
+        """P(occupied) for planning validity: 1 where the observations say occupied, as the controller
+        sees it, so that a prediction never opens a way the robot will then find blocked."""
+        return np.where(self.occupied[window], np.float32(1.0), occupancy)
 
     def planning_window(self) -> tuple[slice, slice]:
         """The box of every cell the agent knows (observed or predicted), its own cell and the goal's,
@@ -284,7 +290,8 @@ class Agent:
         target = self.plan.stg
         if self.task == "pointnav" and np.hypot(*(self.goal - self.pose[:2])) < self.config.policy.stg_distance:
             target = self.goal
-        out = self.controller.act(self.occupied, self.pose, target)
+        bounds = self.planning_window()
+        out = self.controller.act(self.occupied, self.pose, target, bounds)
         if out.action == Action.STOP and self.since_plan < 3:
             # Just replanned and still stuck: look around (new views change the map) instead of
             # replanning at every step, which costs a full planning call each time.
@@ -299,7 +306,14 @@ class Agent:
             self.since_plan = 0
             if self.plan is None:
                 return Action.TURN_LEFT
-            out = self.controller.act(self.occupied, self.pose, self.plan.stg)
+            out = self.controller.act(self.occupied, self.pose, self.plan.stg, bounds)
+            if out.action == Action.STOP and self.task == "explore" and self.plan.reason != "frontier":
+                # The controller cannot reach what the planner chose (the belief can call a cell free
+                # that the observations the controller follows call occupied): go to a frontier.
+                frontier = self._frontier_plan()
+                if frontier is not None:
+                    self.plan = frontier
+                    out = self.controller.act(self.occupied, self.pose, self.plan.stg, bounds)
             if out.action == Action.STOP:
                 return Action.TURN_LEFT
         return out.action

@@ -104,15 +104,19 @@ class Controller:
                 mask[r0:r1, c0:c1] = True
         return mask
 
-    def act(self, occupied: np.ndarray, pose: np.ndarray, target_xy: np.ndarray) -> ControlOutput:
-        """One action towards `target_xy`; `occupied` (H, W) bool is the current obstacle map."""
+    def act(self, occupied: np.ndarray, pose: np.ndarray, target_xy: np.ndarray,
+            bounds: tuple[slice, slice] | None = None) -> ControlOutput:
+        """One action towards `target_xy`; `occupied` (H, W) bool is the current obstacle map.
+
+        `bounds`: the widest window worth searching (default the whole map); beyond the part of the map
+        the agent knows everything is free, so a box around that part finds every way round there is."""
         cfg = self.config
         if self._escape:
             return self._emit(self._escape.pop(), pose, reached=False, reachable=True)
         target_xy = np.asarray(target_xy, dtype=float)
         if np.hypot(*(target_xy - pose[:2])) <= cfg.reach_tolerance:
             return ControlOutput(Action.STOP, reached=True, reachable=True)
-        waypoint = self.waypoint(occupied, pose, target_xy)
+        waypoint = self.waypoint(occupied, pose, target_xy, bounds)
         if waypoint is None:
             return ControlOutput(Action.STOP, reached=False, reachable=False)
         bearing = wrap_angle(np.arctan2(waypoint[1] - pose[1], waypoint[0] - pose[0]) - pose[2])
@@ -128,18 +132,24 @@ class Controller:
         self.last_action = action
         return ControlOutput(action, reached=reached, reachable=reachable)
 
-    def waypoint(self, occupied: np.ndarray, pose: np.ndarray, target_xy: np.ndarray) -> np.ndarray | None:
+    def waypoint(self, occupied: np.ndarray, pose: np.ndarray, target_xy: np.ndarray,
+                 bounds: tuple[slice, slice] | None = None) -> np.ndarray | None:
         """The point `lookahead_cells` down the geodesic field from the agent, or None if unreachable.
 
         Obstacles (the map's and the recent bumps) are inflated by the robot radius only inside the window the field needs.
         """
         spec, cfg = self.spec, self.config
         agent_rc, target_rc = spec.world_to_cell(pose[:2]), spec.world_to_cell(target_xy)
+        box_lo, box_hi = np.zeros(2, dtype=int), np.array(spec.shape)
+        if bounds is not None:
+            box_lo = np.minimum([bounds[0].start, bounds[1].start], np.minimum(agent_rc, target_rc))
+            box_hi = np.maximum([bounds[0].stop, bounds[1].stop], np.maximum(agent_rc, target_rc) + 1)
+            box_lo, box_hi = np.maximum(box_lo, 0), np.minimum(box_hi, spec.shape)
         # A small window is enough almost always; widen it when the way round leaves the window.
         for margin_m in (cfg.window_margin, 3 * cfg.window_margin, np.inf):
             margin = int(min(margin_m / spec.resolution, max(spec.shape)))
-            lo = np.maximum(np.minimum(agent_rc, target_rc) - margin, 0)
-            hi = np.minimum(np.maximum(agent_rc, target_rc) + margin + 1, spec.shape)
+            lo = np.maximum(np.minimum(agent_rc, target_rc) - margin, box_lo)
+            hi = np.minimum(np.maximum(agent_rc, target_rc) + margin + 1, box_hi)
             a, t = agent_rc - lo, target_rc - lo
             if not (0 <= t[0] < hi[0] - lo[0] and 0 <= t[1] < hi[1] - lo[1]):
                 return None
@@ -149,7 +159,7 @@ class Controller:
             distance = _geodesic_field(window, t, spec.resolution)
             if np.isfinite(distance[a[0], a[1]]):
                 break
-            if np.all(lo == 0) and np.all(hi == spec.shape):
+            if np.all(lo == box_lo) and np.all(hi == box_hi):
                 return None
         else:
             return None
