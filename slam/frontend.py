@@ -48,6 +48,9 @@ class SlamConfig:
     loop_sigma_floor: tuple[float, float, float] = (0.01, 0.01, np.deg2rad(0.3))
     # In a degenerate view (facing a wall) still use ICP along the directions it constrains.
     use_partial_icp: bool = True
+    # What each new frame is registered to: the previous usable frame, or the latest keyframe (drift
+    # then accumulates once per keyframe, every ~0.5 m / 15 deg, instead of once per step).
+    register_to: str = "keyframe"
     odometry_sigmas: dict[str, tuple[float, float, float]] = field(
         default_factory=lambda: dict(ANS_ODOMETRY_SIGMAS)
     )
@@ -70,6 +73,8 @@ class SlamConfig:
     )
 
     def __post_init__(self) -> None:
+        if self.register_to not in ("frame", "keyframe"):
+            raise ValueError(f"SlamConfig.register_to: 'frame' or 'keyframe', got {self.register_to!r}")
         if self.voxel <= 0 or self.max_depth <= self.min_depth:
             raise ValueError(
                 f"SlamConfig: need voxel > 0 and max_depth > min_depth, got {self.voxel}, {self.min_depth}-{self.max_depth}"
@@ -178,11 +183,14 @@ class SlamFrontend:
         self.graph.update()
         self._k = k
         timings["graph"] = _ms(t0)
-        if len(cloud.points) >= self.config.icp.min_points:
+        by_frame = self.config.register_to == "frame" or self._reference is None
+        if by_frame and len(cloud.points) >= self.config.icp.min_points:
             self._reference = _Frame(k, cloud)
 
         t0 = time.perf_counter()
         is_keyframe = self._maybe_keyframe(_Frame(k, cloud))
+        if is_keyframe and self.config.register_to == "keyframe":
+            self._reference = self._keyframes[-1]
         loop_closed = is_keyframe and self._try_loop_closure(k, cloud)
         timings["loop"] = _ms(t0)
 

@@ -159,6 +159,20 @@ def test_loop_closure_corrects_drift_on_revisit(room):
     assert not any(e.icp_ok for e in estimates)
 
 
+@pytest.mark.parametrize("register_to", ["frame", "keyframe"])
+def test_both_icp_references_track_the_rendered_trajectory(room, register_to):
+    bias, noise = (0.02, -0.01, np.deg2rad(0.7)), (0.01, 0.01, np.deg2rad(0.3))
+    config = dataclasses.replace(noisy_config(), register_to=register_to)
+    truth, dead, frontend, estimates = drive(room, rectangle(6, 3), config, bias, noise)
+    online = np.array([START] + [e.pose for e in estimates])
+    assert ate(online, truth) <= 0.25 * ate(dead, truth)
+    last_keyframe = frontend.keyframes()[-1][0]
+    expected = last_keyframe if register_to == "keyframe" else len(estimates)
+    assert frontend._reference.index == expected  # what the next frame will be registered to
+    with pytest.raises(ValueError, match="register_to"):
+        SlamConfig(register_to="map")
+
+
 def test_action_names_and_bad_inputs():
     class Action(Enum):
         STOP = 0

@@ -123,6 +123,7 @@ class SlamConfig(_Section):
     keyframe_distance: float = Field(0.5, gt=0.0)
     keyframe_angle_deg: float = Field(15.0, gt=0.0)
     loop_radius: float = Field(1.0, gt=0.0)
+    register_to: Literal["frame", "keyframe"] = "keyframe"  # ICP reference of each new frame (keyframe: less drift)
     reanchor: bool = True  # rebuild the maps at the corrected poses after a loop closure
     reanchor_distance: float = Field(0.05, gt=0.0)  # m a past pose must move to trigger it
     reanchor_angle_deg: float = Field(1.0, gt=0.0)

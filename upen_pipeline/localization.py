@@ -98,6 +98,7 @@ def slam_config(config: Config):
         keyframe_distance=c.keyframe_distance,
         keyframe_angle=np.deg2rad(c.keyframe_angle_deg),
         loop_radius=c.loop_radius,
+        register_to=c.register_to,
     )
 
 
