@@ -255,7 +255,7 @@ class Agent:
         for box in (self.observed.touched.box, self.maps.touched.box if self.maps is not None else None):
             if box is not None:
                 lo, hi = np.minimum(lo, [box[0], box[2]]), np.maximum(hi, [box[1], box[3]])
-        margin = int(round(self.config.planner.window_margin / self.spec.resolution))
+        margin = round(self.config.planner.window_margin / self.spec.resolution)
         lo, hi = np.maximum(lo - margin, 0), np.minimum(hi + margin, self.spec.shape)
         return slice(int(lo[0]), int(hi[0])), slice(int(lo[1]), int(hi[1]))
 

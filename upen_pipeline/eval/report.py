@@ -245,6 +245,11 @@ def grouped_table(
     return table
 
 
+OBSERVED_ACCURACY_NOTE = ("Obs Acc (m²): the same map accuracy for the observed-only map (no prediction), so "
+                          "Map Acc - Obs Acc is the correct area the predictor adds.")
+ATE_NOTE = ("ATE (m): RMS translation error over the whole episode of the poses the agent mapped and acted with "
+            "at each step; ATE final: of the whole trajectory as the pose graph estimates it at the end (the "
+            "usual SLAM figure; equal to ATE for odometry).")
 MAP_METRICS = (
     Metric("Map Acc (m²)", "map_accuracy_m2", snapshot=True),
     Metric("IoU (%)", "iou_mean", snapshot=True),
@@ -272,12 +277,7 @@ def map_quality_table(runs: Sequence[Run], snapshot: int = 500) -> Table:
     runs = _explore(runs)
     table = grouped_table("I", f"Table I: exploration, map quality at T = {snapshot}", runs, MAP_METRICS,
                           lambda r: r.setting, _setting_rank, snapshot)
-    table.notes[:0] = [LOCAL_POLICY_NOTE,
-                       "Obs Acc (m²): the same map accuracy for the observed-only map (no prediction), so "
-                       "Map Acc - Obs Acc is the correct area the predictor adds.",
-                       "ATE (m): RMS translation error over the whole episode of the poses the agent mapped and "
-                       "acted with at each step; ATE final: of the whole trajectory as the pose graph estimates it "
-                       "at the end (the usual SLAM figure; equal to ATE for odometry)."]
+    table.notes[:0] = [LOCAL_POLICY_NOTE, OBSERVED_ACCURACY_NOTE, ATE_NOTE]
     return table
 
 
