@@ -65,21 +65,18 @@ def test_information_cost_is_cheap_where_variance_is_high():
     np.testing.assert_array_equal(information_cost(np.zeros((2, 2))), np.ones((2, 2)))
 
 
+def _across(space, objective_factory=None):
+    """One seeded RRT* solve from the west to the east side of the 10 m map, with the given objective."""
+    return paths_to_goal(space, (1.0, 5.0), (9.0, 5.0), k=1, seed=0, max_iterations=1000, **RRTSTAR,
+                         objective_factory=objective_factory)
+
+
 def test_risk_objective_routes_around_a_risky_blob():
     # P(occupied) peaks at 0.45 on the straight line: passable, but risky.
     risk = 0.45 * np.exp(-((XX - 5.0) ** 2 + (YY - 5.0) ** 2) / (2 * 1.0**2))
     space = GridPlanningSpace(risk, (0.0, 0.0), RES, 0.1)
-    plain = paths_to_goal(space, (1.0, 5.0), (9.0, 5.0), k=1, seed=0, max_iterations=1000, **RRTSTAR)
-    aware = paths_to_goal(
-        space,
-        (1.0, 5.0),
-        (9.0, 5.0),
-        k=1,
-        seed=0,
-        max_iterations=1000,
-        **RRTSTAR,
-        objective_factory=lambda si: risk_length_objective(si, risk, (0.0, 0.0), RES, w_risk=20.0),
-    )
+    plain = _across(space)
+    aware = _across(space, lambda si: risk_length_objective(si, risk, (0.0, 0.0), RES, w_risk=20.0))
     assert plain and aware and aware[0].exact
     plain_risk, aware_risk = _along(risk, plain[0].path).max(), _along(risk, aware[0].path).max()
     assert plain_risk > 0.3
@@ -90,16 +87,7 @@ def test_risk_objective_routes_around_a_risky_blob():
 def test_information_objective_prefers_the_uncertain_region():
     variance = np.where(YY > 6.5, 1.0, 0.0)  # a band of high ensemble variance north of the line
     space = GridPlanningSpace(np.zeros((N, N)), (0.0, 0.0), RES, 0.1)
-    plain = paths_to_goal(space, (1.0, 5.0), (9.0, 5.0), k=1, seed=0, max_iterations=1000, **RRTSTAR)
-    curious = paths_to_goal(
-        space,
-        (1.0, 5.0),
-        (9.0, 5.0),
-        k=1,
-        seed=0,
-        max_iterations=1000,
-        **RRTSTAR,
-        objective_factory=lambda si: information_objective(si, variance, (0.0, 0.0), RES),
-    )
+    plain = _across(space)
+    curious = _across(space, lambda si: information_objective(si, variance, (0.0, 0.0), RES))
     assert _along(variance, plain[0].path).mean() < 0.1
     assert _along(variance, curious[0].path).mean() > 0.5

@@ -213,9 +213,8 @@ class Agent:
         if self.task == "explore":
             if method == "upen":
                 mean, variance = self.maps.mean_and_variance(window)
-                unknown = ~(self.maps.predicted[window] | self.observed.observed[window])
-                plan = self.upen.explore(self._blocked(mean[1], window), unknown, variance, self.pose, self._seed(),
-                                         spec=spec)
+                plan = self.upen.explore(self._blocked(mean[1], window), self._unknown(window), variance, self.pose,
+                                         self._seed(), spec=spec)
                 if plan is not None:
                     self.uncertainty_log.append(max(plan.scores))
             if plan is None and method in ("upen", "fbe"):
@@ -226,9 +225,8 @@ class Agent:
             if method in PREDICTING_METHODS:
                 members = self.maps.member_probabilities(window)
                 occupancy = self._blocked(members[:, 1].mean(axis=0), window)
-                unknown = ~(self.maps.predicted[window] | self.observed.observed[window])
-                plan = self.upen.pointnav(occupancy, unknown, members[:, 1], self.pose, self.goal, self._seed(),
-                                          spec=spec)
+                plan = self.upen.pointnav(occupancy, self._unknown(window), members[:, 1], self.pose, self.goal,
+                                          self._seed(), spec=spec)
             if plan is None:
                 probs = self.observed.probabilities(window)
                 plan = self.direct.pointnav(probs[1], ~self.observed.observed[window], self.pose, self.goal,
@@ -239,6 +237,10 @@ class Agent:
             self.plan_failures += 1
         return plan
 
+    def _unknown(self, window) -> np.ndarray:
+        """Cells neither observed nor predicted: what the planners treat as unknown."""
+        return ~(self.maps.predicted[window] | self.observed.observed[window])
+
     def _blocked(self, occupancy: np.ndarray, window) -> np.ndarray:
         """P(occupied) for planning validity: 1 where the observations say occupied, as the controller
         sees it, so that a prediction never opens a way the robot will then find blocked."""
@@ -248,24 +250,25 @@ class Agent:
         """The box of every cell the agent knows (observed or predicted), its own cell and the goal's,
         plus `planner.window_margin`: outside it the map is uniform unknown, so planners gain nothing
         from sampling there, and every map query, inflation and search shrinks to the box."""
-        points = [self.spec.world_to_cell(self.pose[:2])]
-        if self.goal is not None:
-            points.append(np.clip(self.spec.world_to_cell(self.goal), 0, np.array(self.spec.shape) - 1))
-        lo, hi = np.min(points, axis=0), np.max(points, axis=0) + 1
-        for box in (self.observed.touched.box, self.maps.touched.box if self.maps is not None else None):
-            if box is not None:
-                lo, hi = np.minimum(lo, [box[0], box[2]]), np.maximum(hi, [box[1], box[3]])
+        boxes = [self.observed.touched.box, self.maps.touched.box if self.maps is not None else None]
         margin = round(self.config.planner.window_margin / self.spec.resolution)
-        lo, hi = np.maximum(lo - margin, 0), np.minimum(hi + margin, self.spec.shape)
-        return slice(int(lo[0]), int(hi[0])), slice(int(lo[1]), int(hi[1]))
+        return self._box_around(boxes, [self.goal] if self.goal is not None else [], margin)
 
     def known_window(self, margin: int = 12) -> tuple[slice, slice]:
-        """The bounding box of every observed cell (plus a margin): all that planning needs to look at."""
-        rows, cols = np.nonzero(self.observed.observed)
-        agent = self.spec.world_to_cell(self.pose[:2])
-        lo = np.minimum([rows.min(), cols.min()], agent) - margin if len(rows) else agent - margin
-        hi = np.maximum([rows.max(), cols.max()], agent) + margin + 1 if len(rows) else agent + margin + 1
-        lo, hi = np.maximum(lo, 0), np.minimum(hi, self.spec.shape)
+        """The bounding box of every observed cell and the agent (plus a margin), for the frontier policy."""
+        return self._box_around([self.observed.touched.box], [], margin)
+
+    def _box_around(self, boxes, points_xy, margin: int) -> tuple[slice, slice]:
+        """The cell box holding the (r0, r1, c0, c1) `boxes` (None: empty), the agent and `points_xy`
+        (clipped to the map), grown by `margin` cells and clipped to the map. The touched boxes are
+        exactly the bounding boxes of the cells written, so no scan of the map is needed."""
+        cells = [self.spec.world_to_cell(self.pose[:2])]
+        cells += [np.clip(self.spec.world_to_cell(xy), 0, np.array(self.spec.shape) - 1) for xy in points_xy]
+        lo, hi = np.min(cells, axis=0), np.max(cells, axis=0) + 1
+        for box in boxes:
+            if box is not None:
+                lo, hi = np.minimum(lo, [box[0], box[2]]), np.maximum(hi, [box[1], box[3]])
+        lo, hi = np.maximum(lo - margin, 0), np.minimum(hi + margin, self.spec.shape)
         return slice(int(lo[0]), int(hi[0])), slice(int(lo[1]), int(hi[1]))
 
     def _frontier_plan(self) -> Plan | None:

@@ -160,7 +160,6 @@ def make_plan(size: SuiteSize, out: Path, noisy: bool = False, seed: int = 0, ba
     backend = backend or size.backend
     workers = workers if workers is not None else (min(2, os.cpu_count() or 1) if backend != "serial" else 0)
     have_weights, why_not = weights_available(load_config("default"))
-    snaps = f"eval.snapshots=[{size.snapshots[0]}, {size.snapshots[1]}]"
 
     def episodes(set_name: str, count: int, config_name: str) -> Path:
         key = f"{set_name}-{count}"
@@ -181,9 +180,9 @@ def make_plan(size: SuiteSize, out: Path, noisy: bool = False, seed: int = 0, ba
 
     explore_methods = size.noisy_explore_methods if noisy else size.explore_methods
     n_explore = size.noisy_explore_episodes if noisy else size.explore_episodes
-    explore_steps = size.snapshots[0] if noisy else size.explore_steps  # the noisy half of Table I only
-    if noisy:
-        snaps = f"eval.snapshots=[{size.snapshots[0]}]"
+    # The noisy suite runs exploration to Table I's step only (its half of Table I).
+    explore_steps = size.snapshots[0] if noisy else size.explore_steps
+    snaps = f"eval.snapshots=[{', '.join(str(t) for t in size.snapshots if t <= explore_steps)}]"
     for method in explore_methods:  # noise-free Tables I / II (beside the noisy numbers with --noisy)
         add(f"explore-{method}", "explore", "explore", method, "explore", "explore", n_explore,
             explore_steps, [snaps])

@@ -53,8 +53,8 @@ class MapAnchors:
             raise ValueError(f"re-anchoring tolerances must be > 0, got {tolerance_m} m, {tolerance_rad} rad")
         self.tolerance_m, self.tolerance_rad = float(tolerance_m), float(tolerance_rad)
         self.frames: list[_Frame] = []
+        self.fused_at: list[np.ndarray] = []  # per frame: the pose it was last fused at
         self.predictions: list[_Prediction] = []
-        self.fused_at: dict[int, np.ndarray] = {}  # step -> pose its frame was last fused at
         self._since_stored = 0
         self.replays = 0
 
@@ -70,7 +70,7 @@ class MapAnchors:
         d = np.asarray(depth, dtype=np.float32)
         mm = np.clip(np.where(np.isfinite(d) & (d > 0), np.round(d * 1000.0), 0.0), 0, 65535).astype("<u2")
         self.frames.append(_Frame(int(step), zlib.compress(mm.tobytes(), 1), d.shape))
-        self.fused_at[int(step)] = np.asarray(pose, dtype=float).copy()
+        self.fused_at.append(np.asarray(pose, dtype=float).copy())
         return mm.astype(np.float32) / 1000.0
 
     def add_prediction(self, step: int, member_probs: np.ndarray, keep: bool) -> None:
@@ -87,11 +87,10 @@ class MapAnchors:
 
     def deviation(self, trajectory: np.ndarray) -> tuple[float, float]:
         """Largest (distance m, angle rad) between a stored frame's fused pose and its corrected pose."""
-        steps = [s for s in self.fused_at if s < len(trajectory)]
-        if not steps:
+        if not self.frames:
             return 0.0, 0.0
-        old = np.array([self.fused_at[s] for s in steps])
-        new = trajectory[steps]
+        old = np.array(self.fused_at)
+        new = np.asarray(trajectory)[[f.step for f in self.frames]]
         return (float(np.hypot(*(new[:, :2] - old[:, :2]).T).max()),
                 float(np.abs(wrap_angle(new[:, 2] - old[:, 2])).max()))
 
@@ -105,10 +104,10 @@ class MapAnchors:
         fuse_frame(depth, pose) and fuse_prediction(member_probs, pose, weight_factor) write into maps
         the caller has just reset.
         """
-        for frame in self.frames:
+        for i, frame in enumerate(self.frames):
             pose = np.asarray(trajectory[frame.step], dtype=float)
             fuse_frame(self.depth(frame), pose)
-            self.fused_at[frame.step] = pose.copy()
+            self.fused_at[i] = pose.copy()
         if fuse_prediction is not None:
             for p in self.predictions:
                 probs = p.probs.astype(np.float32).repeat(2, axis=2).repeat(2, axis=3)

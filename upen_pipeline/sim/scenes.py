@@ -206,6 +206,17 @@ def _uniform_ticks(rng: np.random.Generator, lo_m: float, hi_m: float) -> int:
     return int(rng.integers(lo, hi + 1))
 
 
+def _main_and_arm(rng: np.random.Generator, area: float, arm_share, aspect, arm_width):
+    """(w, h, arm_w, arm_h): a main block of aspect w / h and an arm `arm_width` x w wide that together
+    cover `area`, the arm taking `arm_share` of it (each drawn uniformly from its range, in this order)."""
+    share = rng.uniform(*arm_share)
+    ratio = rng.uniform(*aspect)
+    w = np.sqrt(area * (1 - share) * ratio)
+    h = area * (1 - share) / w
+    arm_w = rng.uniform(*arm_width) * w
+    return w, h, arm_w, area * share / arm_w
+
+
 def _footprint(rng: np.random.Generator, area_m2: float, min_side: int) -> tuple[str, list[Rect]]:
     """Blocks (disjoint rectangles, sharing edges) whose union is the building interior."""
     shape = str(rng.choice(["rect", "L", "T"], p=[0.4, 0.35, 0.25]))
@@ -215,20 +226,10 @@ def _footprint(rng: np.random.Generator, area_m2: float, min_side: int) -> tuple
         w = np.sqrt(area * aspect)
         blocks = [(0.0, 0.0, w, area / w)]
     elif shape == "L":
-        arm_share = rng.uniform(0.2, 0.45)
-        aspect = rng.uniform(1.0, 1.8)
-        w = np.sqrt(area * (1 - arm_share) * aspect)
-        h = area * (1 - arm_share) / w
-        arm_w = rng.uniform(0.4, 0.7) * w
-        arm_h = area * arm_share / arm_w
+        w, h, arm_w, arm_h = _main_and_arm(rng, area, (0.2, 0.45), (1.0, 1.8), (0.4, 0.7))
         blocks = [(0.0, 0.0, w, h), (0.0, h, arm_w, h + arm_h)]
     else:  # T: a bar on top of a centred stem
-        stem_share = rng.uniform(0.2, 0.4)
-        aspect = rng.uniform(1.6, 2.6)
-        w = np.sqrt(area * (1 - stem_share) * aspect)
-        h = area * (1 - stem_share) / w
-        stem_w = rng.uniform(0.3, 0.5) * w
-        stem_h = area * stem_share / stem_w
+        w, h, stem_w, stem_h = _main_and_arm(rng, area, (0.2, 0.4), (1.6, 2.6), (0.3, 0.5))
         x0 = (w - stem_w) / 2
         blocks = [(0.0, stem_h, w, stem_h + h), (x0, 0.0, x0 + stem_w, stem_h)]
     # Snap to 10 cm, keep every block splittable into rooms of at least `min_side`.
