@@ -30,6 +30,7 @@ import numpy as np
 from upen_pipeline.agent import Agent
 from upen_pipeline.config import Config, load_config
 from upen_pipeline.geometry import between
+from upen_pipeline.policies.registry import get_method
 from upen_pipeline.sim.env import UpenEnv
 from upen_pipeline.sim.episodes import generate_scene_episodes
 from upen_pipeline.sim.geodesic import SceneGeometry
@@ -95,21 +96,6 @@ def bench_ensemble(config: Config):
     return Ensemble(model, threads=config.predictor.threads), f"UNTRAINED (no '{path}'): timing only"
 
 
-class TimedAgent(Agent):
-    """The agent, also timing every planning call (including the replans its controller triggers)."""
-
-    def reset(self, goal_xy=None) -> None:
-        super().reset(goal_xy)
-        self.plan_calls_ms: list[float] = []
-
-    def _make_plan(self):
-        t = time.perf_counter()
-        try:
-            return super()._make_plan()
-        finally:
-            self.plan_calls_ms.append((time.perf_counter() - t) * 1e3)
-
-
 def fixed_episode(config: Config):
     """The benchmark's episode: the first explore episode of the first scene of eval.scenes (seeded)."""
     scene = resolve_scenes(config.eval.scenes, count=1)[0]
@@ -122,20 +108,20 @@ def drive(config: Config, ensemble, steps: int, method: str = "upen"):
     config = config.model_copy(deep=True)
     config.policy.method = method
     env = UpenEnv(config, "explore", max_steps=steps + 1)
-    agent = TimedAgent(config, "explore", ensemble=ensemble if method in ("upen", "upen-occ", "upen-greedy") else None)
+    agent = Agent(config, "explore", ensemble=ensemble if get_method(method).predictor else None)
     obs, _ = env.reset(seed=config.seed, options={"episode": fixed_episode(config)})
     agent.reset()
     start = env.ground_truth().start_pose
     timing = defaultdict(list)
     for _ in range(steps):
         gt = between(start, env.ground_truth().pose)  # evaluation-side lookup: outside the timed parts
-        calls, planned = len(agent.plan_calls_ms), len(agent.timer.stages["planning"])
+        calls, planned = len(agent.navigator.plan_ms), len(agent.timer.stages["planning"])
         t0 = time.perf_counter()
         action = agent.act(obs, gt_pose=gt)
         t1 = time.perf_counter()
         obs, _, terminated, truncated, _ = env.step(action)
         t2 = time.perf_counter()
-        plan_ms = sum(agent.plan_calls_ms[calls:])
+        plan_ms = sum(agent.navigator.plan_ms[calls:])
         stage_plan = agent.timer.stages["planning"][-1] if len(agent.timer.stages["planning"]) > planned else 0.0
         timing["agent_step_ms"].append((t1 - t0) * 1e3)
         timing["sim_step_ms"].append((t2 - t1) * 1e3)
@@ -146,7 +132,7 @@ def drive(config: Config, ensemble, steps: int, method: str = "upen"):
     return agent, timing, obs
 
 
-def episode_report(agent: TimedAgent, timing: dict) -> dict:
+def episode_report(agent: Agent, timing: dict) -> dict:
     stages = {f"{k}_ms": stats(v) for k, v in agent.timer.stages.items() if k not in ("planning", "control")}
     n = len(timing["agent_step_ms"])
     total_s = (sum(timing["agent_step_ms"]) + sum(timing["sim_step_ms"])) / 1e3
@@ -154,8 +140,8 @@ def episode_report(agent: TimedAgent, timing: dict) -> dict:
         "steps": n,
         "sim_step_ms": stats(timing["sim_step_ms"]),  # render + kinematics (+ odometry noise)
         **stages,
-        "planning_call_ms": stats(agent.plan_calls_ms),
-        "planning_amortised_ms_per_step": float(np.sum(agent.plan_calls_ms) / max(n, 1)),
+        "planning_call_ms": stats(agent.navigator.plan_ms),
+        "planning_amortised_ms_per_step": float(np.sum(agent.navigator.plan_ms) / max(n, 1)),
         "control_ms": stats(timing["control_excl_planning_ms"]),
         "agent_step_ms": stats(timing["agent_step_ms"]),
         "steps_per_second": float(n / total_s) if total_s > 0 else float("nan"),
@@ -206,21 +192,22 @@ def bench_mapping(config: Config, ensemble, repeats: int, warm_steps: int) -> di
     agent, _, obs = drive(config, ensemble, warm_steps)
     depth = np.asarray(obs["depth"], dtype=np.float32)[..., 0]  # the frame the agent would see next
     pose = agent.pose.copy()
-    crop = agent.observed.egocentric(pose)
+    mapper = agent.mapper
+    crop = mapper.observed.egocentric(pose)
     predicted = ensemble.predict(crop)
+    seen = mapper.projector.project_to_map(depth, pose, mapper.spec)
 
-    def update():
-        ego = agent.projector.project(depth)
-        agent.observed.update(ego.probs, ego.observed, pose)
-        agent.maps.update(predicted, pose)
+    def update():  # what the agent does with each frame: the mapper's one fusion path
+        mapper.integrate(agent.steps, depth, pose)
+        mapper.maps.update(predicted, pose)
 
     parts = {
-        "projection_ms": stats(_timed(lambda: agent.projector.project(depth), repeats)),
-        "crop_ms": stats(_timed(lambda: agent.observed.egocentric(pose), repeats)),
-        "member_fusion_ms": stats(_timed(lambda: agent.maps.update(predicted, pose), repeats)),
+        "projection_ms": stats(_timed(lambda: mapper.projector.project_to_map(depth, pose, mapper.spec), repeats)),
+        "crop_ms": stats(_timed(lambda: mapper.observed.egocentric(pose), repeats)),
+        "member_fusion_ms": stats(_timed(lambda: mapper.maps.update(predicted, pose), repeats)),
+        "observed_fusion_ms": stats(_timed(
+            lambda: mapper.observed.fuse_window(seen.rows, seen.cols, seen.probs, seen.observed), repeats)),
     }
-    ego = agent.projector.project(depth)
-    parts["observed_fusion_ms"] = stats(_timed(lambda: agent.observed.update(ego.probs, ego.observed, pose), repeats))
     import torch
 
     threads = torch.get_num_threads()
@@ -259,13 +246,14 @@ def _single_member(ensemble):
 
 def bench_planning(config: Config, ensemble, repeats: int, warm_steps: int) -> dict:
     agent, _, _ = drive(config, ensemble, warm_steps)
-    upen = stats(_timed(agent._make_plan, repeats))
-    fbe = stats(_timed(agent._frontier_plan, repeats))
+    nav, pose = agent.navigator, agent.pose
+    upen = stats(_timed(lambda: nav.plan_with(nav.policy, agent.mapper, pose), repeats))
+    fbe = stats(_timed(lambda: nav.plan_with(nav.policy.escape, agent.mapper, pose), repeats))
     return {
         "warm_steps": warm_steps,
         "candidates": config.planner.candidates,
         "planner": config.planner.name,
-        "observed_cells": int(agent.observed.observed.sum()),
+        "observed_cells": int(agent.mapper.observed.observed.sum()),
         "upen_plan_ms": upen,
         "fbe_plan_ms": fbe,
         "upen_vs_fbe": _ratio(upen, fbe),

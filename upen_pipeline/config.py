@@ -100,12 +100,11 @@ class PlannerConfig(_Section):
     max_iterations: int = Field(2500, ge=10)
     time_limit: float = Field(2.0, gt=0.0)  # a safety cap: the iteration bound should stop solves (determinism)
     occupied_threshold: float = Field(0.5, gt=0.0, lt=1.0)
-    unknown_is_free: bool = True
     window_margin: float = Field(1.5, ge=0.0)  # m planned beyond the known part of the map
 
 
 class PolicyConfig(_Section):
-    method: Literal["upen", "upen-occ", "upen-greedy", "fbe", "direct", "random"] = "upen"
+    method: str = "upen"  # a registered method (upen_pipeline.policies.registry), checked where it is built
     replan_every_explore: int = Field(30, ge=1)
     replan_every_pointnav: int = Field(20, ge=1)
     a1: float = 0.1

@@ -18,17 +18,17 @@ from upen_pipeline.config import Config, dump_config, load_config
 from upen_pipeline.eval.episode import episode_job
 from upen_pipeline.eval.runner import run_jobs
 from upen_pipeline.eval.summary import format_table, summarize
+from upen_pipeline.policies.registry import get_method, method_names
 from upen_pipeline.sim.episodes import episode_to_dict, generate_scene_episodes, load_episodes
 from upen_pipeline.sim.geodesic import SceneGeometry
 from upen_pipeline.sim.scenes import load_scene, resolve_scenes
 
-METHODS = ("upen", "upen-occ", "upen-greedy", "fbe", "direct", "random")
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m upen_pipeline.run", description=__doc__.split("\n")[0])
     p.add_argument("--task", choices=("explore", "pointnav"), default=None)
-    p.add_argument("--method", choices=METHODS, default=None)
+    p.add_argument("--method", choices=method_names(), default=None)
     p.add_argument("--planner", default=None, help="any OMPL geometric planner by name (RRT, RRTstar, BITstar, ...)")
     p.add_argument("--scenes", default=None, help="test | val | train | split:index | floor-plan PATH or GLOB")
     p.add_argument("--episode-file", default=None, help="a habitat-style .json.gz episode file instead of --scenes")
@@ -66,8 +66,7 @@ def configure(args) -> Config:
         cfg.eval.episode_set = "pointnav-hard"
     if task == "explore":
         cfg.eval.episode_set = "explore"
-    if args.method is None and task == "pointnav" and cfg.policy.method == "fbe":
-        raise ValueError("policy.method 'fbe' is an exploration method; choose one of upen, upen-occ, upen-greedy, direct")
+    get_method(cfg.policy.method, task)  # a method that does not solve the task is a one-line error
     from planners import PLANNERS
 
     if cfg.planner.name not in PLANNERS:

@@ -42,12 +42,12 @@ def render_panels(agent, truth, title: str = ""):
     gt_local = resample_to(truth.gt_map, truth.spec, spec, between(truth.start_pose, np.zeros(3)))
     rows, cols = _view(gt_local > 0)
     ext = _extent(spec, rows, cols)
-    observed = agent.observed.classes()[rows, cols]
-    if agent.maps is not None:
-        mean, variance = agent.maps.mean_and_variance((rows, cols))
+    observed = agent.mapper.observed.classes()[rows, cols]
+    if agent.mapper.maps is not None:
+        mean, variance = agent.mapper.maps.mean_and_variance((rows, cols))
         belief, uncertainty = mean[1], variance
     else:
-        belief, uncertainty = agent.observed.probabilities((rows, cols))[1], None
+        belief, uncertainty = agent.mapper.observed.probabilities((rows, cols))[1], None
     est = np.array(agent.trajectory)
     true = np.array([between(truth.start_pose, p) for p in truth.trajectory])
     fig, axes = plt.subplots(1, 4, figsize=(16, 4.4), constrained_layout=True)

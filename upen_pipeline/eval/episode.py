@@ -38,7 +38,7 @@ def reachable_free(truth: GroundTruth) -> np.ndarray:
 def map_snapshot(agent: Agent, truth: GroundTruth, reference: np.ndarray) -> dict:
     cell = truth.spec.cell_area
     belief = metrics.resample_to(agent.belief_classes(), agent.spec, truth.spec, truth.start_pose)
-    observed = agent.observed.observed
+    observed = agent.mapper.observed.observed
     iou = metrics.map_iou(belief, truth.gt_map)
     out = {
         "map_accuracy_m2": metrics.map_accuracy(belief, truth.gt_map, cell),
@@ -48,8 +48,8 @@ def map_snapshot(agent: Agent, truth: GroundTruth, reference: np.ndarray) -> dic
         "coverage_m2": metrics.coverage(observed, agent.spec.cell_area),
         "coverage_percent": metrics.coverage_percent(observed, reference, agent.spec.cell_area, cell),
     }
-    if agent.maps is not None:  # what prediction adds: the same map without its predicted cells
-        seen = metrics.resample_to(agent.observed.classes(), agent.spec, truth.spec, truth.start_pose)
+    if agent.mapper.maps is not None:  # what prediction adds: the same map without its predicted cells
+        seen = metrics.resample_to(agent.mapper.observed.classes(), agent.spec, truth.spec, truth.start_pose)
         out["map_accuracy_observed_m2"] = metrics.map_accuracy(seen, truth.gt_map, cell)
         out["iou_mean_observed"] = 100 * metrics.map_iou(seen, truth.gt_map).mean
     return out
@@ -110,7 +110,7 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
         "ate": metrics.ate(estimated, true),  # the poses the agent acted and mapped with, online
         # As a SLAM evaluation reports it: the final estimate of the whole trajectory.
         "ate_final": metrics.ate(agent.corrected_trajectory()[: len(true)], true),
-        "reanchors": agent.anchors.replays if agent.anchors is not None else 0,
+        "reanchors": agent.mapper.anchors.replays if agent.mapper.anchors is not None else 0,
         "final_heading_error_deg": metrics.heading_error_deg(estimated[-1, 2], true[-1, 2]),
         "plans": agent.plans_made,
         "plan_failures": agent.plan_failures,

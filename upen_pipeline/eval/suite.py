@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from upen_pipeline import run as run_cli
-from upen_pipeline.agent import PREDICTING_METHODS
+from upen_pipeline.policies.registry import get_method
 from upen_pipeline.config import Config, load_config
 from upen_pipeline.eval import report
 from upen_pipeline.eval.plots import plot_curves
@@ -174,7 +174,7 @@ def make_plan(size: SuiteSize, out: Path, noisy: bool = False, seed: int = 0, ba
         spec = RunSpec(name, table, method, _run_argv(plan, name, task, method, config,
                                                       episodes(set_name, count, config), steps, extra, backend,
                                                       workers))
-        if method in PREDICTING_METHODS and not have_weights:
+        if get_method(method).predictor and not have_weights:
             spec.skip = why_not
         plan.runs.append(spec)
 
@@ -234,7 +234,7 @@ def _conflict(spec: RunSpec) -> str:
 
 def _weights_check(spec: RunSpec) -> str:
     """Predicting methods: the weights must be those the run directory started with."""
-    if spec.method not in PREDICTING_METHODS:
+    if not get_method(spec.method).predictor:
         return ""
     run_dir = Path(spec.argv[spec.argv.index("--out") + 1])
     digest = hashlib.sha256(resolve_weights_path("default").read_bytes()).hexdigest()

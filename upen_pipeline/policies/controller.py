@@ -12,11 +12,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import skfmm
-from scipy import ndimage
 
+from upen_pipeline.actions import Action
 from upen_pipeline.geometry import GridSpec, wrap_angle
-from upen_pipeline.sim.robot import Action
+from upen_pipeline.policies.traversable import free_space, geodesic_distance
 
 _NEIGHBOURS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])
 
@@ -178,45 +177,12 @@ class Controller:
         return spec.cell_to_world(cell + lo)
 
 
-def inflate(occupied: np.ndarray, radius_cells: float) -> np.ndarray:
-    """Obstacles grown by a disk of `radius_cells` (the configuration space of a round robot)."""
-    if not occupied.any():
-        return occupied.copy()
-    return ndimage.distance_transform_edt(~occupied) <= radius_cells
-
-
-def _disk(shape, center, radius: float) -> np.ndarray:
-    rr, cc = np.ogrid[: shape[0], : shape[1]]
-    return (rr - center[0]) ** 2 + (cc - center[1]) ** 2 <= radius**2
-
-
-def free_space(occupied: np.ndarray, radius_cells: float, release=()) -> np.ndarray:
-    """Traversable cells: farther than the robot radius from every obstacle.
-
-    Near each cell in `release` (the agent, which the map may show inside an obstacle's margin, and
-    targets such as frontiers, which lie on it) half the margin is enough, so the robot can leave a
-    tight spot without being allowed to drive into what it knows is there.
-    """
-    if not occupied.any():
-        return np.ones(occupied.shape, dtype=bool)
-    distance = ndimage.distance_transform_edt(~occupied)
-    free = distance > radius_cells
-    for rc in release:
-        free[_disk(free.shape, rc, radius_cells + 1.0) & (distance > radius_cells / 2)] = True
-        free[rc[0], rc[1]] = True
-    return free
-
-
 def _geodesic_field(traversable: np.ndarray, target_rc, resolution: float) -> np.ndarray:
-    """Fast-marching distance (m) from the target over traversable cells; inf where unreachable."""
-    phi = np.ones(traversable.shape)
-    phi[target_rc[0], target_rc[1]] = -1.0
-    labels, _ = ndimage.label(traversable)
-    reachable = labels == labels[target_rc[0], target_rc[1]]
-    out = np.full(traversable.shape, np.inf)
-    if reachable.sum() < 2:
-        return out
-    field = skfmm.distance(np.ma.MaskedArray(phi, ~reachable), dx=resolution)
-    out[reachable] = np.ma.filled(field, np.inf)[reachable] + resolution / 2
-    out[target_rc[0], target_rc[1]] = 0.0
+    """Distance (m) to the target for walking its field downhill: cell centres half a cell farther
+    than fast marching says, the target itself 0; inf where unreachable."""
+    out = geodesic_distance(traversable, target_rc, resolution)
+    reachable = np.isfinite(out)
+    if reachable.any():
+        out[reachable] += resolution / 2
+        out[target_rc[0], target_rc[1]] = 0.0
     return out

@@ -4,26 +4,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners import GridPlanningSpace, path_length, paths_to_goal, point_at_distance
-from upen_pipeline.geometry import GridSpec
+from planners import path_length, paths_to_goal, point_at_distance
 from upen_pipeline.policies.plan import Plan
-from upen_pipeline.policies.upen import UpenParams
+from upen_pipeline.policies.policy import Policy
+from upen_pipeline.policies.upen import UpenParams, grid_space
 
 
-class DirectPolicy:
-    def __init__(self, spec: GridSpec, params: UpenParams, robot_radius: float, occupied_threshold: float = 0.5):
-        self.spec, self.params = spec, params
-        self.robot_radius, self.occupied_threshold = robot_radius, occupied_threshold
+class DirectPolicy(Policy):
+    name = "shortest on observed map"
 
-    def pointnav(self, observed_occupancy, unknown, pose, goal_xy, seed: int,
-                 spec: GridSpec | None = None) -> Plan | None:
-        """`spec`: the grid the arrays cover (default the policy's; the agent passes a window of it)."""
-        p, spec = self.params, spec or self.spec
-        space = GridPlanningSpace(
-            observed_occupancy, spec.origin_xy, spec.resolution, self.robot_radius,
-            occupied_threshold=self.occupied_threshold, unknown=unknown, unknown_is_free=True,
-        )
-        paths = paths_to_goal(space, pose[:2], goal_xy, k=p.candidates, planner=p.planner, seed=seed,
+    def __init__(self, params: UpenParams, robot_radius: float, occupied_threshold: float = 0.5):
+        self.params, self.robot_radius, self.occupied_threshold = params, robot_radius, occupied_threshold
+
+    def plan(self, view, pose, goal, seed) -> Plan | None:
+        p = self.params
+        space = grid_space(view, view.observed_probabilities()[1], view.unobserved, self.robot_radius,
+                           self.occupied_threshold)
+        paths = paths_to_goal(space, pose[:2], goal, k=p.candidates, planner=p.planner, seed=seed,
                               max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
                               goal_bias=p.goal_bias)
         paths = [c.path for c in paths]

@@ -7,17 +7,16 @@ reach are blacklisted so the agent does not keep returning to them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
-import skfmm
 from scipy import ndimage
 
 from upen_pipeline.geometry import GridSpec
-from upen_pipeline.policies.controller import free_space
+from upen_pipeline.map_classes import FREE, UNKNOWN
 from upen_pipeline.policies.plan import Plan
-
-UNKNOWN, OCCUPIED, FREE = 0, 1, 2
+from upen_pipeline.policies.policy import Policy
+from upen_pipeline.policies.traversable import free_space, geodesic_distance
 
 
 @dataclass
@@ -43,11 +42,12 @@ def frontier_clusters(classes: np.ndarray, min_cells: int) -> list[np.ndarray]:
     return [g for g in groups if len(g) >= min_cells]
 
 
-@dataclass
-class FrontierPolicy:
-    spec: GridSpec
-    config: FrontierConfig = field(default_factory=FrontierConfig)
-    blacklist: list[np.ndarray] = field(default_factory=list)
+class FrontierPolicy(Policy):
+    name = "frontier"
+
+    def __init__(self, robot_radius: float = 0.18, config: FrontierConfig | None = None):
+        self.robot_radius, self.config = robot_radius, config or FrontierConfig()
+        self.blacklist: list[np.ndarray] = []
 
     def reset(self) -> None:
         self.blacklist = []
@@ -55,16 +55,28 @@ class FrontierPolicy:
     def mark_unreachable(self, xy: np.ndarray) -> None:
         self.blacklist.append(np.asarray(xy, dtype=float))
 
-    def plan(self, classes: np.ndarray, occupied: np.ndarray, pose: np.ndarray, spec: GridSpec | None = None,
-             robot_radius: float = 0.18) -> Plan | None:
-        """Nearest reachable frontier; `classes`/`occupied` may be a window of the map described by `spec`."""
-        spec = spec or self.spec
+    def plan(self, view, pose, goal, seed) -> Plan | None:
+        """Nearest reachable frontier of the observed part of the map."""
+        known = view.around_observed(pose)
+        return self.nearest(known.observed_classes(), known.occupied, pose, known.spec)
+
+    def nearest(self, classes: np.ndarray, occupied: np.ndarray, pose: np.ndarray, spec: GridSpec) -> Plan | None:
+        """Nearest reachable frontier on the grid `spec` (a window of the map) that the arrays cover."""
         clusters = frontier_clusters(classes, self.config.min_cluster_cells)
         if not clusters:
             return None
         agent_rc = np.clip(spec.world_to_cell(pose[:2]), 0, np.array(classes.shape) - 1)
-        traversable = free_space(occupied, robot_radius / spec.resolution, [agent_rc])
-        distance = _distance_from(traversable, agent_rc, spec.resolution)
+        traversable = free_space(occupied, self.robot_radius / spec.resolution, [agent_rc])
+        # Frontier cells sit on free cells that the inflation may have removed: reach them from a neighbour.
+        distance = ndimage.grey_erosion(geodesic_distance(traversable, agent_rc, spec.resolution), size=(5, 5))
+        goal = self._choose(clusters, distance, spec)
+        if goal is None:
+            return None
+        return Plan(stg=goal, path=np.array([pose[:2], goal]), candidates=[], scores=[], reason="frontier",
+                    give_up=lambda: self.mark_unreachable(goal), source=self)
+
+    def _choose(self, clusters, distance: np.ndarray, spec: GridSpec) -> np.ndarray | None:
+        """The nearest frontier cell at least `min_distance` away (else the nearest one), not blacklisted."""
         best, best_cost, fallback, fallback_cost = None, np.inf, None, np.inf
         for cells in clusters:
             d = distance[cells[:, 0], cells[:, 1]]
@@ -83,24 +95,4 @@ class FrontierPolicy:
             j = int(np.argmin(far))
             if far[j] < best_cost:  # nearest frontier cell that is worth the trip
                 best, best_cost = spec.cell_to_world(cells[j]), far[j]
-        goal = best if best is not None else fallback
-        if goal is None:
-            return None
-        return Plan(stg=goal, path=np.array([pose[:2], goal]), candidates=[], scores=[], reason="frontier")
-
-
-def _distance_from(traversable: np.ndarray, source_rc, resolution: float) -> np.ndarray:
-    """Geodesic distance (m) from a cell over traversable cells (the source may sit in an inflated margin)."""
-    grid = traversable
-    r, c = source_rc
-    labels, _ = ndimage.label(grid)
-    reachable = labels == labels[r, c]
-    phi = np.ones(grid.shape)
-    phi[r, c] = -1.0
-    out = np.full(grid.shape, np.inf)
-    if reachable.sum() < 2:
-        return out
-    field_ = skfmm.distance(np.ma.MaskedArray(phi, ~reachable), dx=resolution)
-    out[reachable] = np.ma.filled(field_, np.inf)[reachable]
-    # Frontier cells sit on free cells that the inflation may have removed: reach them from a neighbour.
-    return ndimage.grey_erosion(out, size=(5, 5))
+        return best if best is not None else fallback

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -14,3 +15,7 @@ class Plan:
     candidates: list[np.ndarray] = field(default_factory=list)
     scores: list[float] = field(default_factory=list)
     reason: str = ""
+    # What the policy does with a goal that can no longer help (reached yet still uninformative, or
+    # unreachable), e.g. a frontier blacklisted; None: the goal is simply replanned.
+    give_up: Callable[[], None] | None = field(default=None, repr=False, compare=False)
+    source: object = field(default=None, repr=False, compare=False)  # the policy that made it

@@ -26,6 +26,7 @@ from planners import (
 )
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.policies.plan import Plan
+from upen_pipeline.policies.policy import Policy
 
 
 @dataclass
@@ -43,14 +44,22 @@ class UpenParams:
     max_iterations: int = 2500
     time_limit: float = 0.5
 
+    @classmethod
+    def from_config(cls, config, **overrides) -> UpenParams:
+        """The weights and planner settings of `config`; `overrides` are a method's own (upen-occ: a1 = a2 = 0)."""
+        p, policy = config.planner, config.policy
+        values = dict(a1=policy.a1, a2=policy.a2, candidates=p.candidates, planner=p.name,
+                      branch_length=policy.branch_length, stg_distance=policy.stg_distance,
+                      min_uncertainty=policy.min_uncertainty, range_m=p.step_cells * config.mapping.resolution,
+                      goal_bias=p.goal_bias, max_iterations=p.max_iterations, time_limit=p.time_limit)
+        return cls(**{**values, **overrides})
 
-def params_for(method: str, a1: float, a2: float, **kwargs) -> UpenParams:
-    """The three point-goal variants differ only in their weights."""
-    if method == "upen-occ":
-        a1, a2 = 0.0, 0.0
-    elif method == "upen-greedy":
-        a1 = 0.0
-    return UpenParams(a1=a1, a2=a2, **kwargs)
+
+def grid_space(view, occupancy, unknown, robot_radius: float, occupied_threshold: float) -> GridPlanningSpace:
+    """The OMPL space over the view's window: occupancy above the threshold is invalid, unknown is free."""
+    spec = view.spec
+    return GridPlanningSpace(occupancy, spec.origin_xy, spec.resolution, robot_radius,
+                             occupied_threshold=occupied_threshold, unknown=unknown, unknown_is_free=True)
 
 
 def mean_along(values: np.ndarray, path: np.ndarray, spec: GridSpec) -> float:
@@ -102,23 +111,27 @@ def _cut(path: np.ndarray, length: float) -> np.ndarray:
     return np.vstack([keep, point_at_distance(path, length)])
 
 
-class UpenPolicy:
-    def __init__(self, spec: GridSpec, params: UpenParams, robot_radius: float, occupied_threshold: float = 0.5):
-        self.spec, self.params = spec, params
-        self.robot_radius, self.occupied_threshold = robot_radius, occupied_threshold
-        self.calls = 0
+class _UpenPolicy(Policy):
+    def __init__(self, params: UpenParams, robot_radius: float, occupied_threshold: float = 0.5):
+        self.params, self.robot_radius, self.occupied_threshold = params, robot_radius, occupied_threshold
 
-    def _space(self, occupancy: np.ndarray, unknown: np.ndarray, spec: GridSpec) -> GridPlanningSpace:
-        return GridPlanningSpace(
-            occupancy, spec.origin_xy, spec.resolution, self.robot_radius,
-            occupied_threshold=self.occupied_threshold, unknown=unknown, unknown_is_free=True,
-        )
+    def _space(self, view, occupancy, unknown) -> GridPlanningSpace:
+        return grid_space(view, occupancy, unknown, self.robot_radius, self.occupied_threshold)
 
-    def explore(self, occupancy, unknown, variance, pose, seed: int, spec: GridSpec | None = None) -> Plan | None:
-        """`spec`: the grid the arrays cover (default the policy's; the agent passes a window of it)."""
-        p, spec = self.params, spec or self.spec
-        space = self._space(occupancy, unknown, spec)
-        self.calls += 1
+
+class UpenExplore(_UpenPolicy):
+    """Paper Eq. 1: the goal-free branch of highest mean ensemble variance."""
+
+    name = "upen exploration"
+
+    def plan(self, view, pose, goal, seed) -> Plan | None:
+        if not view.predicts:
+            return None
+        mean, variance = view.mean_and_variance()
+        return self.explore(self._space(view, view.blocked(mean[1]), view.unknown), variance, pose, seed, view.spec)
+
+    def explore(self, space: GridPlanningSpace, variance, pose, seed: int, spec: GridSpec) -> Plan | None:
+        p = self.params
         try:
             branches = exploration_branches(space, pose[:2], k=p.candidates, max_length=p.branch_length, seed=seed,
                                             planner=p.planner)
@@ -181,18 +194,25 @@ class UpenPolicy:
                 branches.append(path)
         return branches
 
-    def pointnav(self, occupancy, unknown, member_occupancy, pose, goal_xy, seed: int,
-                 spec: GridSpec | None = None) -> Plan | None:
-        p, spec = self.params, spec or self.spec
-        space = self._space(occupancy, unknown, spec)
-        paths = paths_to_goal(space, pose[:2], goal_xy, k=p.candidates, planner=p.planner, seed=seed,
+
+class UpenPointNav(_UpenPolicy):
+    """Paper section III-C: the candidate path of lowest mu - a1 * sigma + a2 * d."""
+
+    name = "upen point-goal"
+
+    def plan(self, view, pose, goal, seed) -> Plan | None:
+        if not view.predicts:
+            return None
+        members = view.member_probabilities()[:, 1]
+        space = self._space(view, view.blocked(members.mean(axis=0)), view.unknown)
+        p = self.params
+        paths = paths_to_goal(space, pose[:2], goal, k=p.candidates, planner=p.planner, seed=seed,
                               max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
                               goal_bias=p.goal_bias)
         paths = [c.path for c in paths]
-        self.calls += 1
         if not paths:
             return None
-        scores, _ = ucb_scores(member_occupancy, paths, spec, p)
+        scores, _ = ucb_scores(members, paths, view.spec, p)
         best = int(np.argmin(scores))
         stg = point_at_distance(paths[best], p.stg_distance)
         return Plan(stg=stg, path=paths[best], candidates=paths, scores=scores, reason="ucb")

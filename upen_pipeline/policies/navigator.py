@@ -1,0 +1,117 @@
+"""When to plan, and turning plans into actions: the one place replanning is decided.
+
+Every step the navigator replans when it has no plan, when the replanning period has passed, or
+when the agent has reached its short-term goal; then the controller steers towards the goal. The
+controller only reports; when it is stuck (STOP before the goal), the navigator decides: look around
+if it has just planned, else give up the goal, replan, and try the chain's escape policy if the
+controller cannot reach the new goal either.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from upen_pipeline.actions import Action
+from upen_pipeline.config import Config
+from upen_pipeline.mapping.mapper import Mapper
+from upen_pipeline.policies.controller import Controller, ControllerConfig
+from upen_pipeline.policies.plan import Plan
+from upen_pipeline.policies.policy import Policy
+
+REACHED_M = 0.25  # a short-term goal this close is reached: plan the next one
+GIVE_UP_M = 0.3  # a goal its policy gives up on arrival (a frontier) is given up this close
+JUST_PLANNED = 3  # steps after a plan in which being stuck means "look around", not "replan again"
+
+
+class Navigator:
+    def __init__(self, config: Config, task: str, policy: Policy, spec):
+        self.config, self.task, self.policy = config, task, policy
+        p, robot = config.policy, config.robot
+        self.replan_every = p.replan_every_explore if task == "explore" else p.replan_every_pointnav
+        self.controller = Controller(spec, ControllerConfig(
+            turn_rad=np.deg2rad(robot.turn_deg), forward_step=robot.forward_step, robot_radius=robot.radius))
+        self.reset()
+
+    def reset(self, goal=None) -> None:
+        self.policy.reset()
+        self.controller.reset()
+        self.goal = None if goal is None else np.asarray(goal, dtype=float)
+        self.plan: Plan | None = None
+        self.since_plan, self.plans_made, self.plan_failures = 0, 0, 0
+        self.plan_ms: list[float] = []  # every planning call, the ones stuck control triggers included
+
+    def act(self, mapper: Mapper, pose: np.ndarray, timer) -> Action:
+        t = time.perf_counter()
+        if self.plan is not None and self.plan.give_up is not None and self._near(self.plan.stg, pose, GIVE_UP_M):
+            self.plan.give_up()
+            self.plan = None
+        if self.plan is None or self.since_plan >= self.replan_every or self._near(self.plan.stg, pose, REACHED_M):
+            self._replan(mapper, pose)
+            t = timer.add("planning", t)
+        action = self._control(mapper, pose)
+        timer.add("control", t)
+        self.since_plan += 1
+        return action
+
+    @staticmethod
+    def _near(xy, pose, distance: float) -> bool:
+        return bool(np.hypot(*(xy - pose[:2])) < distance)
+
+    def _seed(self) -> int:
+        return int(self.config.seed * 100_003 + self.plans_made)
+
+    def _replan(self, mapper: Mapper, pose) -> None:
+        self.plans_made += 1
+        self.plan = self.plan_with(self.policy, mapper, pose)
+        self.since_plan = 0
+        if self.plan is None:
+            self.plan_failures += 1
+
+    def plan_with(self, policy: Policy, mapper: Mapper, pose) -> Plan | None:
+        """One planning call of `policy` on the planning window around the agent (and the goal)."""
+        t = time.perf_counter()
+        try:
+            return policy.plan(mapper.view(mapper.planning_window(pose, self.goal)), pose, self.goal, self._seed())
+        finally:
+            self.plan_ms.append((time.perf_counter() - t) * 1e3)
+
+    def _control(self, mapper: Mapper, pose) -> Action:
+        goal_distance = np.hypot(*(self.goal - pose[:2])) if self.goal is not None else np.inf
+        if goal_distance <= self.config.policy.success_radius * 0.75:
+            return Action.STOP
+        if self.plan is None:
+            return Action.TURN_LEFT  # look around until something can be planned
+        target = self.goal if goal_distance < self.config.policy.stg_distance else self.plan.stg
+        bounds = mapper.planning_window(pose, self.goal)
+        out = self.controller.act(mapper.occupied, pose, target, bounds)
+        if out.action != Action.STOP:
+            return out.action
+        if self.since_plan < JUST_PLANNED:
+            # Just replanned and still stuck: look around (new views change the map) instead of
+            # replanning at every step, which costs a full planning call each time.
+            return Action.TURN_LEFT
+        return self._unstick(mapper, pose, bounds)
+
+    def _unstick(self, mapper: Mapper, pose, bounds) -> Action:
+        """The controller reached (or cannot reach) the goal: never STOP an episode here; replan now."""
+        if self.plan.give_up is not None:
+            # Unreachable, or reached yet still a frontier (cells under and beside the robot are
+            # never in view): either way, going there again would not reveal anything.
+            self.plan.give_up()
+        self._replan(mapper, pose)
+        if self.plan is None:
+            return Action.TURN_LEFT
+        out = self.controller.act(mapper.occupied, pose, self.plan.stg, bounds)
+        escape = self.policy.escape
+        if out.action == Action.STOP and escape is not None and self.plan.source is not escape:
+            # The controller cannot reach what the planner chose (the belief can call a cell free
+            # that the observations the controller follows call occupied): try the escape policy.
+            plan = escape.plan(mapper.view(mapper.planning_window(pose, self.goal)), pose, self.goal,
+                               self._seed())
+            if plan is not None:
+                plan.source = escape
+                self.plan = plan
+                out = self.controller.act(mapper.occupied, pose, self.plan.stg, bounds)
+        return Action.TURN_LEFT if out.action == Action.STOP else out.action
