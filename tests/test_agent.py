@@ -117,13 +117,13 @@ def test_an_empty_or_invalid_depth_frame_leaves_the_maps_unchanged(bad):
     obs, _ = env.reset(options={"episode": ExploreEpisode("0", "two-rooms", (1.5, 2.5, 0.0))})
     agent.reset()
     agent.act(obs, gt_pose=np.zeros(3))
-    observed, logodds = agent.observed.observed.copy(), agent.observed.logodds.copy()
+    observed, logodds = agent.mapper.observed.observed.copy(), agent.mapper.observed.logodds.copy()
     obs, *_ = env.step(2)
     obs["depth"] = np.full_like(obs["depth"], bad)
     agent.act(obs, gt_pose=np.array([0.0, 0.0, np.deg2rad(10)]))
-    np.testing.assert_array_equal(agent.observed.observed, observed)
-    np.testing.assert_array_equal(agent.observed.logodds, logodds)
-    assert np.isfinite(agent.maps.mean_and_variance()[1]).all()
+    np.testing.assert_array_equal(agent.mapper.observed.observed, observed)
+    np.testing.assert_array_equal(agent.mapper.observed.logodds, logodds)
+    assert np.isfinite(agent.mapper.maps.mean_and_variance()[1]).all()
 
 
 def test_planning_window_holds_everything_known_the_agent_and_the_goal():
@@ -131,8 +131,8 @@ def test_planning_window_holds_everything_known_the_agent_and_the_goal():
     env = UpenEnv(cfg, "pointnav", scenes=SCENES)
     agent = Agent(cfg, "pointnav", ensemble=untrained_ensemble(cfg))
     run_episode(cfg, "pointnav", pointnav_episode(env), env=env, agent=agent)
-    rows, cols = agent.planning_window()
-    known = agent.observed.observed | agent.maps.predicted
+    rows, cols = agent.mapper.planning_window(agent.pose, agent.goal)
+    known = agent.mapper.observed.observed | agent.mapper.maps.predicted
     assert known.sum() > 0 and known[rows, cols].sum() == known.sum()
     margin = round(cfg.planner.window_margin / cfg.mapping.resolution)
     for xy in (agent.pose[:2], agent.goal):
@@ -140,10 +140,10 @@ def test_planning_window_holds_everything_known_the_agent_and_the_goal():
         assert rows.start + margin <= r < rows.stop - margin and cols.start + margin <= c < cols.stop - margin
     assert (rows.stop - rows.start) * (cols.stop - cols.start) < known.size  # smaller than the map
     # The plan made in the window lies in it.
-    plan = agent._make_plan()
+    plan = agent.navigator.plan_with(agent.navigator.policy, agent.mapper, agent.pose)
     r, c = agent.spec.world_to_cell(plan.path).T
     assert (r >= rows.start).all() and (r < rows.stop).all() and (c >= cols.start).all() and (c < cols.stop).all()
     # Cells the observations call occupied are occupied for the planner too, whatever the prediction.
     window = (rows, cols)
-    blocked = agent._blocked(np.zeros(agent.occupied[window].shape, np.float32), window)
-    assert agent.occupied[window].any() and (blocked == agent.occupied[window]).all()
+    blocked = agent.mapper.view(window).blocked(np.zeros(agent.mapper.occupied[window].shape, np.float32))
+    assert agent.mapper.occupied[window].any() and (blocked == agent.mapper.occupied[window]).all()

@@ -13,7 +13,7 @@ from upen_pipeline.mapping.fusion import ObservedMap
 from upen_pipeline.mapping.projection import DepthProjector
 from upen_pipeline.sim.env import UpenEnv
 from upen_pipeline.sim.episodes import ExploreEpisode
-from upen_pipeline.sim.robot import Action
+from upen_pipeline.actions import Action
 
 
 @pytest.fixture(scope="module")
@@ -94,18 +94,18 @@ def test_slam_agent_records_every_frame_and_rebuilds_its_maps_on_demand():
     env = UpenEnv(cfg, "explore", scenes=SCENES)
     agent = Agent(cfg, "explore", ensemble=untrained_ensemble(cfg))
     r = run_episode(cfg, "explore", ExploreEpisode("0", "two-rooms", (1.5, 2.5, 0.0)), env=env, agent=agent)
-    assert len(agent.anchors) == r["steps"] and agent.anchors.predictions  # every frame, some keyframes
-    assert r["reanchors"] == agent.anchors.replays and np.isfinite(r["ate_final"])
+    assert len(agent.mapper.anchors) == r["steps"] and agent.mapper.anchors.predictions  # every frame, some keyframes
+    assert r["reanchors"] == agent.mapper.anchors.replays and np.isfinite(r["ate_final"])
     trajectory = agent.corrected_trajectory()
     assert trajectory.shape == (r["steps"], 3) == np.array(agent.trajectory).shape
-    before = agent.observed.classes()
-    agent._reanchor(trajectory)
-    assert agent.observed.observed.sum() > 0 and agent.maps.predicted.any()
+    before = agent.mapper.observed.classes()
+    agent.mapper.rebuild(trajectory)
+    assert agent.mapper.observed.observed.sum() > 0 and agent.mapper.maps.predicted.any()
     # Replaying at the graph's current estimate changes the map at most where poses moved.
-    assert (agent.observed.classes() == before).mean() > 0.99
-    assert (agent.occupied == (agent.observed.classes() == 1)).all()
+    assert (agent.mapper.observed.classes() == before).mean() > 0.99
+    assert (agent.mapper.occupied == (agent.mapper.observed.classes() == 1)).all()
 
 
 def test_reanchoring_is_off_without_slam():
     cfg = load_config("explore", SMALL + ["slam.mode=odometry"])
-    assert Agent(cfg, "explore").anchors is None
+    assert Agent(cfg, "explore").mapper.anchors is None

@@ -4,10 +4,14 @@ import numpy as np
 import pytest
 
 from upen_pipeline.geometry import GridSpec, compose
-from upen_pipeline.policies.controller import Controller, ControllerConfig, free_space
+from planners import GridPlanningSpace
+from upen_pipeline.actions import Action
+from upen_pipeline.config import load_config
+from upen_pipeline.policies.controller import Controller, ControllerConfig
 from upen_pipeline.policies.frontier import FrontierPolicy, frontier_clusters
-from upen_pipeline.policies.upen import UpenParams, UpenPolicy, mean_along, params_for, ucb_scores
-from upen_pipeline.sim.robot import Action
+from upen_pipeline.policies.registry import get_method
+from upen_pipeline.policies.traversable import free_space
+from upen_pipeline.policies.upen import UpenExplore, UpenParams, UpenPointNav, mean_along, ucb_scores
 
 RES = 0.05
 SPEC = GridSpec((0.0, 0.0), RES, (120, 120))  # 6 m x 6 m
@@ -20,6 +24,10 @@ def two_corridors():
     occ[20:40, 50:70] = 0.05  # lower corridor
     occ[80:100, 50:70] = 0.05  # upper corridor
     return occ
+
+
+def space(occ):
+    return GridPlanningSpace(occ, SPEC.origin_xy, RES, 0.18, unknown=None, unknown_is_free=True)
 
 
 def corridor_path(y):
@@ -50,8 +58,9 @@ def test_ucb_picks_the_safe_corridor_at_a1_zero_and_the_uncertain_one_when_a1_is
 def test_point_goal_policy_plans_through_the_safe_corridor():
     occ = two_corridors()
     maps = member_maps(slice(80, 100))
-    policy = UpenPolicy(SPEC, params_for("upen-occ", 0.1, 0.5, candidates=10, max_iterations=3000), 0.18)
-    plan = policy.pointnav(occ, None, maps, np.array([1.0, 3.0, 0.0]), np.array([5.0, 3.0]), seed=1)
+    params = get_method("upen-occ").upen_params(load_config(None, ["planner.max_iterations=3000"]))
+    policy = UpenPointNav(params, 0.18)
+    plan = policy.choose(space(occ), maps, np.array([1.0, 3.0, 0.0]), np.array([5.0, 3.0]), 1, SPEC)
     assert plan is not None and len(plan.candidates) >= 5
     through_wall = plan.path[(plan.path[:, 0] > 2.6) & (plan.path[:, 0] < 3.4)]
     # upen-occ (a1 = a2 = 0) must cross in the lower, agreed-free corridor.
@@ -60,17 +69,18 @@ def test_point_goal_policy_plans_through_the_safe_corridor():
 
 
 def test_variants_are_configuration_only():
-    assert (params_for("upen-occ", 0.1, 0.5).a1, params_for("upen-occ", 0.1, 0.5).a2) == (0.0, 0.0)
-    assert (params_for("upen-greedy", 0.1, 0.5).a1, params_for("upen-greedy", 0.1, 0.5).a2) == (0.0, 0.5)
-    assert (params_for("upen", 0.1, 0.5).a1, params_for("upen", 0.1, 0.5).a2) == (0.1, 0.5)
+    cfg = load_config(None, ["policy.a1=0.1", "policy.a2=0.5"])
+    weights = {m: (get_method(m).upen_params(cfg).a1, get_method(m).upen_params(cfg).a2)
+               for m in ("upen", "upen-occ", "upen-greedy")}
+    assert weights == {"upen": (0.1, 0.5), "upen-occ": (0.0, 0.0), "upen-greedy": (0.0, 0.5)}
 
 
 def test_exploration_prefers_the_branch_into_high_variance():
     occ = np.full(SPEC.shape, 0.05, np.float32)
     variance = np.zeros(SPEC.shape, np.float32)
     variance[:, 80:] = 0.2  # uncertain region east of x = 4 m
-    policy = UpenPolicy(SPEC, UpenParams(candidates=10, branch_length=2.5), 0.18)
-    plan = policy.explore(occ, None, variance, np.array([3.0, 3.0, 0.0]), seed=3)
+    policy = UpenExplore(UpenParams(candidates=10, branch_length=2.5), 0.18)
+    plan = policy.explore(space(occ), variance, np.array([3.0, 3.0, 0.0]), 3, SPEC)
     assert plan is not None and len(plan.candidates) >= 8
     assert plan.stg[0] > 3.5  # heads east
     best = max(plan.scores)
@@ -88,18 +98,18 @@ def test_exploration_scores_the_mean_not_the_sum():
 
 def test_exploration_without_uncertainty_returns_none():
     occ = np.full(SPEC.shape, 0.05, np.float32)
-    policy = UpenPolicy(SPEC, UpenParams(), 0.18)
-    assert policy.explore(occ, None, np.zeros(SPEC.shape, np.float32), np.array([3.0, 3.0, 0.0]), seed=0) is None
+    policy = UpenExplore(UpenParams(), 0.18)
+    assert policy.explore(space(occ), np.zeros(SPEC.shape, np.float32), np.array([3.0, 3.0, 0.0]), 0, SPEC) is None
 
 
 def test_point_goal_bad_inputs():
     occ = two_corridors()
     maps = member_maps(slice(80, 100))
-    policy = UpenPolicy(SPEC, UpenParams(), 0.18)
+    policy = UpenPointNav(UpenParams(), 0.18)
     with pytest.raises(ValueError, match="goal"):
-        policy.pointnav(occ, None, maps, np.array([1.0, 3.0, 0.0]), np.array([9.0, 3.0]), seed=0)
+        policy.choose(space(occ), maps, np.array([1.0, 3.0, 0.0]), np.array([9.0, 3.0]), 0, SPEC)
     # A goal buried deep in a wall cannot be reached: no plan, not a crash.
-    assert policy.pointnav(occ, None, maps, np.array([1.0, 3.0, 0.0]), np.array([3.0, 3.0]), seed=0) is None
+    assert policy.choose(space(occ), maps, np.array([1.0, 3.0, 0.0]), np.array([3.0, 3.0]), 0, SPEC) is None
 
 
 def test_frontier_clusters_and_nearest_reachable_frontier():
@@ -110,12 +120,12 @@ def test_frontier_clusters_and_nearest_reachable_frontier():
     clusters = frontier_clusters(classes, min_cells=8)
     assert len(clusters) >= 1 and all(len(c) >= 8 for c in clusters)
     occupied = classes == 1
-    policy = FrontierPolicy(SPEC)
-    plan = policy.plan(classes, occupied, np.array([1.5, 3.0, 0.0]), SPEC)
+    policy = FrontierPolicy()
+    plan = policy.nearest(classes, occupied, np.array([1.5, 3.0, 0.0]), SPEC)
     assert plan is not None
     assert plan.stg[0] < 3.0  # the nearest frontier is on the agent's side of the wall
     policy.mark_unreachable(plan.stg)
-    again = policy.plan(classes, occupied, np.array([1.5, 3.0, 0.0]), SPEC)
+    again = policy.nearest(classes, occupied, np.array([1.5, 3.0, 0.0]), SPEC)
     assert again is not None and np.linalg.norm(again.stg - plan.stg) >= 0.5
 
 

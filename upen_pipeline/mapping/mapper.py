@@ -77,6 +77,11 @@ class Mapper:
         pose by more than the tolerance; returns whether it did."""
         if self.anchors is None or not self.anchors.needs_replay(trajectory):
             return False
+        self.rebuild(trajectory)
+        return True
+
+    def rebuild(self, trajectory: np.ndarray) -> None:
+        """Fuse every stored frame and keyframe prediction again, at its pose in `trajectory`."""
         self._new_maps()
         fuse_prediction = None
         if self.maps is not None:
@@ -86,7 +91,6 @@ class Mapper:
                 self.maps.update(probs, pose, weight=weight * stands_for)
 
         self.anchors.replay(trajectory, self._fuse_frame, fuse_prediction)
-        return True
 
     # -- reading -------------------------------------------------------------------------------
     def belief_classes(self) -> np.ndarray:

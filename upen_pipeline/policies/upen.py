@@ -205,6 +205,11 @@ class UpenPointNav(_UpenPolicy):
             return None
         members = view.member_probabilities()[:, 1]
         space = self._space(view, view.blocked(members.mean(axis=0)), view.unknown)
+        return self.choose(space, members, pose, goal, seed, view.spec)
+
+    def choose(self, space: GridPlanningSpace, members: np.ndarray, pose, goal, seed: int,
+               spec: GridSpec) -> Plan | None:
+        """The best of the candidate paths to `goal` on `space`; `members` (N, h, w) P(occupied) on `spec`."""
         p = self.params
         paths = paths_to_goal(space, pose[:2], goal, k=p.candidates, planner=p.planner, seed=seed,
                               max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
@@ -212,7 +217,7 @@ class UpenPointNav(_UpenPolicy):
         paths = [c.path for c in paths]
         if not paths:
             return None
-        scores, _ = ucb_scores(members, paths, view.spec, p)
+        scores, _ = ucb_scores(members, paths, spec, p)
         best = int(np.argmin(scores))
         stg = point_at_distance(paths[best], p.stg_distance)
         return Plan(stg=stg, path=paths[best], candidates=paths, scores=scores, reason="ucb")
