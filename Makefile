@@ -22,22 +22,22 @@ test-slow: setup
 	$(PY) -m pytest -q -m slow
 
 explore: setup
-	$(PY) -m upen_pipeline.run --task explore --method upen --scenes test --episodes 2 --steps 300 --seed $(SEED) --out runs/explore --viz
+	$(PY) -m upen_pipeline.cli.run --task explore --method upen --scenes test --episodes 2 --steps 300 --seed $(SEED) --out runs/explore --viz
 
 pointnav: setup
-	$(PY) -m upen_pipeline.run --task pointnav --method upen --scenes test --episodes 2 --seed $(SEED) --out runs/pointnav --viz
+	$(PY) -m upen_pipeline.cli.run --task pointnav --method upen --scenes test --episodes 2 --seed $(SEED) --out runs/pointnav --viz
 
 eval: setup
-	$(PY) -m upen_pipeline.eval.suite --out runs/eval
+	$(PY) -m upen_pipeline.cli.eval --out runs/eval
 
 eval-noisy: setup
-	$(PY) -m upen_pipeline.eval.suite --noisy --out runs/eval-noisy
+	$(PY) -m upen_pipeline.cli.eval --noisy --out runs/eval-noisy
 
 train: setup
-	$(PY) -m upen_pipeline.train --config configs/train.yaml
+	$(PY) -m upen_pipeline.cli.train --config train
 
 bench: setup
-	$(PY) -m upen_pipeline.bench --out runs/bench.json
+	$(PY) -m upen_pipeline.cli.bench --out runs/bench.json
 
 lint: setup
 	$(PY) -m ruff check .

@@ -1,8 +1,10 @@
-"""SE(2) helpers on (x, y, yaw) numpy arrays.
+"""SE(2) maths on (x, y, yaw) numpy arrays: the one implementation the product and the SLAM library share.
 
-A pose is world-frame (x, y, yaw), yaw counter-clockwise from +x, wrapped to (-pi, pi]. A motion delta
-(dx, dy, dyaw) lives in the agent frame (x forward, y left) of the pose it starts from, so
-``compose(pose, delta)`` moves the agent and ``between(a, b)`` is the delta that takes a to b.
+A pose is world-frame (x, y, yaw), yaw counter-clockwise from +x, wrapped to (-pi, pi]: `wrap` maps
+an angle to ``mod(angle + pi, 2 pi) - pi`` and then -pi itself to +pi, so +-pi both come out as +pi.
+A motion delta (dx, dy, dyaw) lives in the agent frame (x forward, y left) of the pose it starts from,
+so ``compose(pose, delta)`` moves the agent and ``between(a, b)`` is the delta that takes a to b.
+Inputs may be any array-likes; they are read as float64.
 """
 
 from __future__ import annotations
@@ -11,8 +13,9 @@ import numpy as np
 
 
 def wrap(angle: float | np.ndarray) -> float | np.ndarray:
-    """Wrap angle(s) to (-pi, pi]."""
-    wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2.0 * np.pi)
+    """Wrap angle(s) to (-pi, pi]; a scalar in gives a float out."""
+    wrapped = np.mod(np.asarray(angle, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
+    wrapped = np.where(wrapped == -np.pi, np.pi, wrapped)
     return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
 
 
@@ -26,10 +29,10 @@ def as_pose(value, name: str = "pose") -> np.ndarray:
     return arr.copy()
 
 
-def compose(pose: np.ndarray, delta: np.ndarray) -> np.ndarray:
+def compose(pose, delta) -> np.ndarray:
     """pose ⊕ delta: apply an agent-frame motion to a world pose."""
-    x, y, th = pose
-    dx, dy, dth = delta
+    x, y, th = np.asarray(pose, dtype=float)
+    dx, dy, dth = np.asarray(delta, dtype=float)
     c, s = np.cos(th), np.sin(th)
     return np.array([x + c * dx - s * dy, y + s * dx + c * dy, wrap(th + dth)])
 
@@ -41,11 +44,20 @@ def inverse(pose: np.ndarray) -> np.ndarray:
     return np.array([-c * x - s * y, s * x - c * y, wrap(-th)])
 
 
-def between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def between(a, b) -> np.ndarray:
     """a^-1 ⊕ b: pose b expressed in the frame of a (the odometry-style measurement a -> b)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     dx, dy = b[0] - a[0], b[1] - a[1]
     c, s = np.cos(a[2]), np.sin(a[2])
     return np.array([c * dx + s * dy, -s * dx + c * dy, wrap(b[2] - a[2])])
+
+
+def transform_points(pose, points_xy) -> np.ndarray:
+    """Agent-frame points (..., 2) -> world frame, for an agent at `pose`."""
+    x, y, th = np.asarray(pose, dtype=float)
+    c, s = np.cos(th), np.sin(th)
+    p = np.asarray(points_xy, dtype=float)
+    return np.stack([x + c * p[..., 0] - s * p[..., 1], y + s * p[..., 0] + c * p[..., 1]], axis=-1)
 
 
 def to_matrix(pose: np.ndarray) -> np.ndarray:

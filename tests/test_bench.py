@@ -2,12 +2,14 @@
 
 import json
 
-from upen_pipeline import bench
+from upen_pipeline.cli import bench
+from upen_pipeline.eval import benchmark
 
 
 def test_bench_sim_writes_json_with_targets(tmp_path, capsys):
     out = tmp_path / "bench.json"
-    code = bench.main(["--only", "sim", "--out", str(out), "--set", "sensor.width=32", "--set", "sensor.height=24",
+    code = bench.main(["--only", "sim", "--out", str(out), "--set", "sensor.width=32",
+                       "--set", "sensor.height=24",
                        "--repeats", "3", "--scenes", "1"])
     assert code == 0
     data = json.loads(out.read_text())  # strict JSON: no NaN
@@ -33,5 +35,5 @@ def test_bench_bad_arguments_are_one_clear_error(tmp_path, capsys):
 
 
 def test_stats_median_and_p95():
-    s = bench.stats(range(1, 101))
+    s = benchmark.stats(range(1, 101))
     assert s["median"] == 50.5 and s["p95"] == 95.05 and s["n"] == 100

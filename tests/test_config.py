@@ -1,6 +1,6 @@
 import pytest
 
-from upen_pipeline.config import CONFIG_DIR, Config, dump_config, load_config
+from upen_pipeline.config import Config, config_names, dump_config, load_config, resolve_config_path
 
 
 def test_defaults_match_the_paper():
@@ -12,13 +12,14 @@ def test_defaults_match_the_paper():
 
 
 # train.yaml adds a `train:` section read by upen_pipeline.train (tested in test_train.py).
-@pytest.mark.parametrize("name", sorted(p.stem for p in CONFIG_DIR.glob("*.yaml") if p.stem != "train"))
+@pytest.mark.parametrize("name", [n for n in config_names() if n != "train"])
 def test_every_shipped_config_loads(name):
     assert isinstance(load_config(name), Config)
 
 
 def test_dotted_overrides_are_typed():
-    cfg = load_config("explore", ["planner.name=BITstar", "mapping.global_shape=[1024, 512]", "noise.odometry=true"])
+    cfg = load_config("explore", ["planner.name=BITstar", "mapping.global_shape=[1024, 512]",
+                                  "noise.odometry=true"])
     assert cfg.planner.name == "BITstar"
     assert cfg.mapping.global_shape == (1024, 512)
     assert cfg.noise.odometry is True
@@ -44,6 +45,33 @@ def test_noisy_config_turns_both_noises_on():
 def test_bad_overrides_name_the_key(override, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace("[", r"\[")):
         load_config(overrides=[override])
+
+
+def test_shipped_configs_are_package_files():
+    assert {"default", "explore", "pointnav", "noisy", "bench", "train"} <= set(config_names())
+    path = resolve_config_path("noisy")
+    assert path.name == "noisy.yaml" and path.parent.name == "configs"
+    assert path.parent.parent.name == "upen_pipeline"
+    assert resolve_config_path("noisy.yaml") == path
+
+
+def test_own_file_wins_and_includes_resolve_beside_then_packaged(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "noisy").write_text("seed: 5\n")  # a user's file named like a packaged config
+    assert load_config("noisy").seed == 5
+    (tmp_path / "base.yaml").write_text("seed: 3\nplanner: {name: BITstar}\n")
+    mine = tmp_path / "sub" / "mine.yaml"
+    mine.parent.mkdir()
+    mine.write_text("include: [noisy.yaml, ../base.yaml]\neval: {steps: 7}\n")
+    cfg = load_config(mine)
+    assert cfg.slam.mode == "slam" and cfg.noise.odometry  # packaged noisy.yaml (and its default.yaml)
+    assert (cfg.seed, cfg.planner.name, cfg.eval.steps) == (3, "BITstar", 7)  # ../base.yaml, then the file
+    (mine.parent / "noisy.yaml").write_text("seed: 11\n")  # now beside the including file: it wins
+    assert load_config(mine).slam.mode == "gt"
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("include: nowhere.yaml\n")
+    with pytest.raises(FileNotFoundError, match="include 'nowhere.yaml' is neither beside it nor a packaged"):
+        load_config(broken)
 
 
 def test_bad_files(tmp_path):

@@ -1,4 +1,4 @@
-"""Metrics of DESIGN.md section 4 on hand-made grids and trajectories with known answers."""
+"""Metrics (docs/architecture.md, "Metrics") on hand-made grids and trajectories with known answers."""
 
 import math
 
@@ -13,12 +13,12 @@ from upen_pipeline.eval.metrics import (
     map_accuracy,
     map_iou,
     path_length,
-    resample_to,
     soft_spl,
     spl,
     success,
 )
 from upen_pipeline.geometry import GridSpec
+from upen_pipeline.mapping.grid import resample_to
 
 # GT: 0 void, 1 occupied, 2 free.     Prediction: 0 = not classified.
 GT = np.array([[1, 1, 2, 2], [1, 2, 2, 2], [0, 2, 2, 1]])

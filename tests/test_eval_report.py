@@ -5,11 +5,12 @@ import math
 
 import pytest
 
-from upen_pipeline import report as report_cli
+from upen_pipeline.cli import report as report_cli
 from upen_pipeline.config import dump_config, load_config
 from upen_pipeline.eval import report
 from upen_pipeline.eval.plots import curve_band, plot_curves
 from upen_pipeline.eval.suite import SIZES, make_plan
+from upen_pipeline.policies.registry import get_method
 
 T95_2 = 4.302652729911275  # Student t, 97.5%, 2 degrees of freedom
 T95_1 = 12.706204736174707  # ... 1 degree of freedom
@@ -18,10 +19,12 @@ T95_1 = 12.706204736174707  # ... 1 degree of freedom
 def explore_result(key, acc500, iou500, cov1000, pct1000, ate=0.0, status="ok"):
     if status != "ok":
         return {"key": key, "status": "error", "error": "RuntimeError: boom"}
-    snap = {"map_accuracy_m2": acc500, "iou_mean": iou500, "coverage_m2": cov1000 / 2, "coverage_percent": pct1000 / 2}
+    snap = {"map_accuracy_m2": acc500, "iou_mean": iou500, "coverage_m2": cov1000 / 2,
+            "coverage_percent": pct1000 / 2}
     return {"key": key, "status": "ok", "ate": ate, "ms_per_step": 20.0,
             "snapshots": {"500": snap, "1000": {**snap, "coverage_m2": cov1000, "coverage_percent": pct1000}},
-            "curve": {"step": [500, 1000], "coverage_m2": [cov1000 / 2, cov1000], "map_accuracy_m2": [acc500, acc500],
+            "curve": {"step": [500, 1000], "coverage_m2": [cov1000 / 2, cov1000],
+                      "map_accuracy_m2": [acc500, acc500],
                       "iou_mean": [iou500, iou500]}}
 
 
@@ -43,7 +46,7 @@ def runs(tmp_path):
     fbe = make_run(tmp_path, "explore-fbe", "explore", ["policy.method=fbe"], [
         explore_result("a", 1.0, 10.0, 30.0, 60.0), explore_result("b", 2.0, 20.0, 40.0, 70.0),
         explore_result("c", 3.0, 30.0, 50.0, 80.0), explore_result("d", 0, 0, 0, 0, status="error"),
-    ], truncated_tail=True, command="python -m upen_pipeline.run --method fbe")
+    ], truncated_tail=True, command="python -m upen_pipeline.cli.run --method fbe")
     upen = make_run(tmp_path, "explore-upen", "explore", ["policy.method=upen"], [
         explore_result("a", 4.0, 40.0, 60.0, 90.0), explore_result("b", 6.0, 50.0, 80.0, 100.0)])
     noisy = make_run(tmp_path, "explore-fbe-noisy-odometry", "noisy",
@@ -70,7 +73,8 @@ def test_map_quality_table_known_means_and_cis(runs):
     acc = cell(table, "FBE", f"Map Acc (m²) {free}")
     assert acc["mean"] == pytest.approx(2.0) and acc["n"] == 3  # the failed and the cut episode are left out
     assert acc["ci95"] == pytest.approx(T95_2 * 1.0 / math.sqrt(3))
-    assert cell(table, "UPEN", f"IoU (%) {free}") == {"mean": 45.0, "ci95": pytest.approx(T95_1 * 5.0), "n": 2}
+    upen_iou = cell(table, "UPEN", f"IoU (%) {free}")
+    assert upen_iou == {"mean": 45.0, "ci95": pytest.approx(T95_1 * 5.0), "n": 2}
     ate = cell(table, "FBE", f"ATE (m) {noisy}")
     assert ate["mean"] == pytest.approx(0.2) and ate["ci95"] == pytest.approx(T95_1 * 0.1)
     assert cell(table, "UPEN", f"Map Acc (m²) {noisy}") is None
@@ -91,17 +95,19 @@ def test_coverage_table_reads_the_later_snapshot_of_the_same_runs(runs):
 
 def test_pointnav_table_success_and_spl_in_percent(runs):
     table = report.pointnav_table(runs)
-    assert [r.label for r in table.rows] == ["Direct (observed map)"]
-    success = cell(table, "Direct (observed map)", "Success (%) [pointnav-hard]")
+    direct = get_method("direct").label  # rows carry the method registry's labels
+    assert [r.label for r in table.rows] == [direct]
+    success = cell(table, direct, "Success (%) [pointnav-hard]")
     assert success["mean"] == pytest.approx(75.0) and success["n"] == 4
     assert success["ci95"] == pytest.approx(3.182446305284263 * 50.0 / 2.0)  # t(3 dof) * sd / sqrt(4)
-    assert cell(table, "Direct (observed map)", "SPL (%) [pointnav-hard]")["mean"] == pytest.approx(50.0)
+    assert cell(table, direct, "SPL (%) [pointnav-hard]")["mean"] == pytest.approx(50.0)
     assert table.columns == ["Success (%) [pointnav-hard]", "SPL (%) [pointnav-hard]"]  # true poses: no ATE
 
 
 def test_episode_stats_table():
     table = report.episode_stats_table({"pointnav-hard (test split)": {
-        "count": 3, "scenes": 2, "avg_geodesic": 8.25, "avg_gedr": 3.19, "min_gedr": 2.5, "difficulty": {"hard": 3}}})
+        "count": 3, "scenes": 2, "avg_geodesic": 8.25, "avg_gedr": 3.19, "min_gedr": 2.5,
+        "difficulty": {"hard": 3}}})
     assert "| pointnav-hard (test split) | 3 | 2 | 8.25 | 3.19 | 2.50 |" in table.markdown()
 
 
@@ -115,11 +121,11 @@ def test_report_cli_compares_runs_one_row_per_directory(runs, tmp_path, capsys):
     fbe = explore["rows"][0]["cells"]
     assert fbe["Episodes"] == "3/4" and fbe["Map Acc (m²) T=500"]["mean"] == pytest.approx(2.0)
     assert fbe["Cov (m²) T=1000"]["mean"] == pytest.approx(40.0)
-    assert data["runs"][0]["command"] == "python -m upen_pipeline.run --method fbe"
+    assert data["runs"][0]["command"] == "python -m upen_pipeline.cli.run --method fbe"
     assert data["runs"][0]["changed"]["policy.method"] == "fbe"
     assert data["runs"][1]["config"]["policy"]["method"] == "upen"
     md = (tmp_path / "cmp.md").read_text()
-    assert "command: `python -m upen_pipeline.run --method fbe`" in md
+    assert "command: `python -m upen_pipeline.cli.run --method fbe`" in md
     assert "explore-fbe" in capsys.readouterr().out
 
 
@@ -146,7 +152,7 @@ def test_curve_band_and_png(tmp_path):
 
 
 def test_suite_plan_runs_one_directory_per_task_method_setting(tmp_path):
-    from upen_pipeline import run as run_cli
+    from upen_pipeline.cli import run as run_cli
 
     plan = make_plan(SIZES["full"], tmp_path, noisy=False, generate=False)
     names = [r.name for r in plan.runs]
@@ -156,19 +162,34 @@ def test_suite_plan_runs_one_directory_per_task_method_setting(tmp_path):
     by_name = {r.name: r for r in noisy.runs}
     assert {"explore-fbe", "explore-upen-noisy-odometry", "explore-fbe-noisy-slam"} <= set(by_name)
     cfg = run_cli.configure(run_cli.build_parser().parse_args(by_name["explore-upen-noisy-slam"].argv))
-    assert (cfg.slam.mode, cfg.noise.odometry, cfg.noise.actuation, cfg.eval.steps) == ("slam", True, True, 500)
+    assert (cfg.slam.mode, cfg.noise.odometry, cfg.noise.actuation) == ("slam", True, True)
+    assert cfg.eval.steps == 500
     assert cfg.eval.snapshots == [500] and cfg.eval.out == str(tmp_path / "explore-upen-noisy-slam")
-    cfg = run_cli.configure(run_cli.build_parser().parse_args(by_name["pointnav-hard-direct-noisy-slam"].argv))
+    noisy_direct = by_name["pointnav-hard-direct-noisy-slam"].argv
+    cfg = run_cli.configure(run_cli.build_parser().parse_args(noisy_direct))
     assert (cfg.eval.task, cfg.eval.episode_set, cfg.policy.method) == ("pointnav", "pointnav-hard", "direct")
     free = run_cli.configure(run_cli.build_parser().parse_args(by_name["pointnav-hard-direct"].argv))
     assert (free.slam.mode, free.noise.odometry) == ("gt", False)  # noise-free, on the same episode file
-    assert by_name["pointnav-hard-direct"].argv[by_name["pointnav-hard-direct"].argv.index("--episode-file") + 1] == \
-        by_name["pointnav-hard-direct-noisy-slam"].argv[by_name["pointnav-hard-direct-noisy-slam"].argv.index("--episode-file") + 1]
+    hard, hard_noisy = by_name["pointnav-hard-direct"].argv, by_name["pointnav-hard-direct-noisy-slam"].argv
+    assert hard[hard.index("--episode-file") + 1] == hard_noisy[hard_noisy.index("--episode-file") + 1]
+    for spec in plan.runs + noisy.runs:  # the recorded command line rebuilds exactly the suite's settings
+        assert run_cli.configure(run_cli.build_parser().parse_args(spec.argv)) == spec.settings(), spec.name
+        assert spec.command.startswith("python -m upen_pipeline.cli.run --config ")
+
+
+def test_rows_follow_the_given_order_else_baselines_first(runs, tmp_path):
+    free = [r for r in runs if r.setting == "noise-free"]
+    assert [r.label for r in report.map_quality_table(free).rows] == ["FBE", "UPEN"]
+    assert [r.label for r in report.map_quality_table(free, order=["upen", "fbe"]).rows] == ["UPEN", "FBE"]
+    gone = report.load_run(make_run(tmp_path, "old-method", "explore", ["policy.method=no-longer-registered"],
+                                    [explore_result("a", 1.0, 10.0, 30.0, 60.0)]))
+    table = report.coverage_table([gone, *free], snapshot=1000)
+    assert [r.label for r in table.rows] == ["FBE", "UPEN", "no-longer-registered"]  # unknown: raw name, last
 
 
 @pytest.mark.slow
 def test_quick_suite_resumes_to_the_same_tables(tmp_path):
-    from upen_pipeline.eval import suite
+    from upen_pipeline.cli import eval as suite
 
     out = tmp_path / "eval"
     assert suite.main(["--out", str(out), "--quick"]) == 0

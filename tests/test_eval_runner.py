@@ -7,9 +7,9 @@ import pytest
 from upen_pipeline.config import load_config
 from upen_pipeline.eval.episode import episode_job
 from upen_pipeline.eval.runner import read_results, run_jobs
+from upen_pipeline.sim.catalog import load_scene
 from upen_pipeline.sim.episodes import episode_to_dict, generate_scene_episodes
 from upen_pipeline.sim.geodesic import SceneGeometry
-from upen_pipeline.sim.scenes import load_scene
 
 CALLS: list[str] = []
 

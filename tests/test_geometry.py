@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from slam import se2
 from upen_pipeline.camera import intrinsics, world_from_camera
 from upen_pipeline.geometry import GridSpec, between, compose, transform_points, wrap_angle
 
@@ -10,6 +11,32 @@ def test_wrap_angle_range():
     assert np.all(a > -np.pi) and np.all(a <= np.pi)
     assert wrap_angle(-np.pi) == pytest.approx(np.pi)
     assert wrap_angle(3 * np.pi / 2) == pytest.approx(-np.pi / 2)
+
+
+def test_wrap_angle_convention_at_the_boundaries():
+    # (-pi, pi]: both ends of the circle come out as +pi, scalars stay Python floats.
+    for angle in (np.pi, -np.pi, 3 * np.pi, -3 * np.pi):
+        assert wrap_angle(angle) == np.pi and type(wrap_angle(angle)) is float
+    assert wrap_angle(0.0) == 0.0 and wrap_angle(2 * np.pi) == 0.0
+    just_above = np.nextafter(-np.pi, 0.0)
+    assert wrap_angle(just_above) == just_above  # already inside the range: unchanged
+    arr = wrap_angle(np.array([[-np.pi, np.pi], [7.0, -7.0]]))
+    assert arr.shape == (2, 2) and arr[0, 0] == np.pi and arr[0, 1] == np.pi
+    np.testing.assert_allclose(arr[1], [7.0 - 2 * np.pi, -7.0 + 2 * np.pi], atol=1e-15)
+    # mod(a + pi, 2 pi) - pi, bit for bit
+    a = np.random.default_rng(2).uniform(-30.0, 30.0, 1000)
+    assert np.array_equal(wrap_angle(a), np.mod(a + np.pi, 2 * np.pi) - np.pi)
+
+
+def test_product_pose_maths_is_the_slam_library_one():
+    assert wrap_angle is se2.wrap and compose is se2.compose and between is se2.between
+    assert transform_points is se2.transform_points
+    # Lists, tuples and float32 are read as float64.
+    p32 = np.array([1.0, 2.0, 0.3], dtype=np.float32)
+    out = compose(p32, (1, 0, 0))
+    assert out.dtype == np.float64
+    np.testing.assert_array_equal(out, compose(p32.astype(np.float64), [1.0, 0.0, 0.0]))
+    assert compose([0.0, 0.0, 3.0], [0.0, 0.0, 3.0])[2] == wrap_angle(6.0)
 
 
 def test_compose_uses_the_agent_frame():

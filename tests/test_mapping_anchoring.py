@@ -2,26 +2,21 @@
 
 import numpy as np
 import pytest
-from test_agent import SCENES, SMALL, untrained_ensemble
 
-from upen_pipeline.agent import Agent
-from upen_pipeline.config import load_config
-from upen_pipeline.eval.episode import run_episode
-from upen_pipeline.geometry import GridSpec, compose
-from upen_pipeline.mapping.anchoring import MapAnchors
-from upen_pipeline.mapping.fusion import ObservedMap
-from upen_pipeline.mapping.projection import DepthProjector
-from upen_pipeline.sim.env import UpenEnv
-from upen_pipeline.sim.episodes import ExploreEpisode
 from upen_pipeline.actions import Action
+from upen_pipeline.agent import Agent
+from upen_pipeline.eval.episode import run_episode
+from upen_pipeline.geometry import compose
+from upen_pipeline.mapping.anchoring import MapAnchors
+from upen_pipeline.mapping.mapper import Mapper
 
 
 @pytest.fixture(scope="module")
-def frames():
+def frames(two_rooms):
     """Depth frames and true poses (map frame = start pose) of a short walk in the two-room scene."""
-    cfg = load_config("explore", SMALL)
-    env = UpenEnv(cfg, "explore", scenes=SCENES)
-    obs, _ = env.reset(options={"episode": ExploreEpisode("0", "two-rooms", (1.5, 2.5, 0.0))})
+    cfg = two_rooms.config("explore")
+    env = two_rooms.env(cfg)
+    obs, _ = env.reset(options={"episode": two_rooms.explore_episode()})
     pose, out = np.zeros(3), []
     for action in [Action.TURN_LEFT] * 3 + [Action.MOVE_FORWARD] * 4 + [Action.TURN_RIGHT] * 6:
         out.append((obs["depth"][..., 0].copy(), pose.copy()))
@@ -30,18 +25,12 @@ def frames():
     return cfg, out
 
 
-def fuse_all(cfg, frames, poses):
-    spec = GridSpec.centered(tuple(cfg.mapping.global_shape), cfg.mapping.resolution)
-    projector, observed = DepthProjector(cfg.sensor, cfg.mapping), ObservedMap(spec, cfg.mapping)
-
-    def fuse(depth, pose):
-        seen = projector.project_to_map(depth, pose, spec)
-        if seen.observed.any():
-            observed.fuse_window(seen.rows, seen.cols, seen.probs, seen.observed)
-
-    for (depth, _), pose in zip(frames, poses):
-        fuse(depth, pose)
-    return observed, fuse
+def fuse_all(cfg, frames, poses) -> Mapper:
+    """A mapper that recorded and fused each (depth, _) of `frames` at the matching pose of `poses`."""
+    mapper = Mapper(cfg, record=True)
+    for step, ((depth, _), pose) in enumerate(zip(frames, poses)):
+        mapper.integrate(step, depth, pose)
+    return mapper
 
 
 def test_depth_is_stored_to_the_millimetre_and_invalid_pixels_stay_invalid():
@@ -55,32 +44,30 @@ def test_depth_is_stored_to_the_millimetre_and_invalid_pixels_stay_invalid():
 
 def test_replay_at_the_fused_poses_rebuilds_the_same_map(frames):
     cfg, walk = frames
-    anchors = MapAnchors()
-    stored = [(anchors.add_frame(step, depth, pose), pose) for step, (depth, pose) in enumerate(walk)]
-    live, _ = fuse_all(cfg, stored, [p for _, p in walk])
     trajectory = np.array([p for _, p in walk])
-    assert not anchors.needs_replay(trajectory)
-    rebuilt, fuse = fuse_all(cfg, [], [])
-    anchors.replay(trajectory, fuse, None)
-    assert live.observed.sum() > 500
-    assert (rebuilt.logodds == live.logodds).all() and (rebuilt.observed == live.observed).all()
+    mapper = fuse_all(cfg, walk, trajectory)
+    live = (mapper.observed.logodds.copy(), mapper.observed.observed.copy(), mapper.occupied.copy())
+    assert not mapper.anchors.needs_replay(trajectory) and not mapper.reanchor(trajectory)
+    mapper.rebuild(trajectory)
+    assert live[1].sum() > 500
+    assert (mapper.observed.logodds == live[0]).all() and (mapper.observed.observed == live[1]).all()
+    assert (mapper.occupied == live[2]).all()
 
 
 def test_replay_at_corrected_poses_equals_mapping_there_from_the_start(frames):
     cfg, walk = frames
-    anchors = MapAnchors(tolerance_m=0.05)
-    stored = [(anchors.add_frame(step, depth, pose), pose) for step, (depth, pose) in enumerate(walk)]
     # A correction that grows along the trajectory, as a loop closure's does: up to 0.3 m and 3 deg.
     ramp = np.linspace(0.0, 1.0, len(walk))[:, None]
     corrected = np.array([p for _, p in walk]) + ramp * np.array([0.3, -0.2, np.deg2rad(3.0)])
-    assert anchors.needs_replay(corrected)
-    direct, _ = fuse_all(cfg, stored, corrected)
-    rebuilt, fuse = fuse_all(cfg, [], [])
-    anchors.replay(corrected, fuse, None)
-    assert (rebuilt.logodds == direct.logodds).all() and (rebuilt.observed == direct.observed).all()
-    assert (rebuilt.classes() != fuse_all(cfg, stored, [p for _, p in walk])[0].classes()).sum() > 50
-    assert not anchors.needs_replay(corrected)  # the stored poses are the corrected ones now
-    assert anchors.deviation(corrected) == (0.0, 0.0)
+    mapper = fuse_all(cfg, walk, [p for _, p in walk])
+    before = mapper.observed.classes()
+    assert mapper.anchors.needs_replay(corrected) and mapper.reanchor(corrected)
+    direct = fuse_all(cfg, walk, corrected)  # mapped at the corrected poses from the start
+    assert (mapper.observed.logodds == direct.observed.logodds).all()
+    assert (mapper.observed.observed == direct.observed.observed).all()
+    assert (mapper.observed.classes() != before).sum() > 50
+    assert not mapper.anchors.needs_replay(corrected)  # the stored poses are the corrected ones now
+    assert mapper.anchors.deviation(corrected) == (0.0, 0.0)
 
 
 def test_tolerances_must_be_positive():
@@ -88,12 +75,11 @@ def test_tolerances_must_be_positive():
         MapAnchors(tolerance_m=0.0)
 
 
-def test_slam_agent_records_every_frame_and_rebuilds_its_maps_on_demand():
-    cfg = load_config("explore", SMALL + ["policy.method=upen", "eval.steps=40", "slam.mode=slam",
-                                          "noise.actuation=true", "noise.odometry=true"])
-    env = UpenEnv(cfg, "explore", scenes=SCENES)
-    agent = Agent(cfg, "explore", ensemble=untrained_ensemble(cfg))
-    r = run_episode(cfg, "explore", ExploreEpisode("0", "two-rooms", (1.5, 2.5, 0.0)), env=env, agent=agent)
+def test_slam_agent_records_every_frame_and_rebuilds_its_maps_on_demand(two_rooms):
+    cfg = two_rooms.config("explore", "policy.method=upen", "eval.steps=40", "slam.mode=slam",
+                           "noise.actuation=true", "noise.odometry=true")
+    agent = Agent(cfg, "explore", ensemble=two_rooms.ensemble(cfg))
+    r = run_episode(cfg, "explore", two_rooms.explore_episode(), env=two_rooms.env(cfg), agent=agent)
     assert len(agent.mapper.anchors) == r["steps"] and agent.mapper.anchors.predictions  # every frame, some keyframes
     assert r["reanchors"] == agent.mapper.anchors.replays and np.isfinite(r["ate_final"])
     trajectory = agent.corrected_trajectory()
@@ -106,6 +92,6 @@ def test_slam_agent_records_every_frame_and_rebuilds_its_maps_on_demand():
     assert (agent.mapper.occupied == (agent.mapper.observed.classes() == 1)).all()
 
 
-def test_reanchoring_is_off_without_slam():
-    cfg = load_config("explore", SMALL + ["slam.mode=odometry"])
+def test_reanchoring_is_off_without_slam(two_rooms):
+    cfg = two_rooms.config("explore", "slam.mode=odometry")
     assert Agent(cfg, "explore").mapper.anchors is None

@@ -2,11 +2,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from upen_pipeline.actions import Action
 from upen_pipeline.config import Config
 from upen_pipeline.geometry import between
 from upen_pipeline.sim.env import UpenEnv, register_envs
 from upen_pipeline.sim.episodes import ExploreEpisode, PointNavEpisode
-from upen_pipeline.sim.robot import Action
 from upen_pipeline.sim.scene import Scene
 
 SMALL = {"width": 32, "height": 24}
@@ -15,7 +15,8 @@ SMALL = {"width": 32, "height": 24}
 def room_scene(w=6.0, d=4.0, t=0.1, h=2.5):
     floor = [0.0, 0.0, -0.05, w, d, 0.0]
     rects = [(-t, -t, w + t, 0), (-t, d, w + t, d + t), (-t, 0, 0, d), (w, 0, w + t, d)]
-    boxes = [floor] + [[x0, y0, 0.0, x1, y1, h] for x0, y0, x1, y1 in rects] + [[-t, -t, h, w + t, d + t, h + 0.1]]
+    walls = [[x0, y0, 0.0, x1, y1, h] for x0, y0, x1, y1 in rects]
+    boxes = [floor] + walls + [[-t, -t, h, w + t, d + t, h + 0.1]]
     return Scene("room", np.array(boxes), ["floor"] + ["wall"] * 4 + ["ceiling"], np.array([floor]), h)
 
 
@@ -54,13 +55,14 @@ def test_true_pose_is_only_in_ground_truth():
     shifted.name = "shifted"
     runs = []
     for scene, start in ((SCENES["room"], (3.0, 2.0, 0.0)), (shifted, (13.0, 7.0, 0.0))):
-        env = UpenEnv(Config(sensor=SMALL, noise={"odometry": True}), task="explore", scenes={scene.name: scene})
+        config = Config(sensor=SMALL, noise={"odometry": True})
+        env = UpenEnv(config, task="explore", scenes={scene.name: scene})
         obs, _ = env.reset(seed=0, options={"episode": ExploreEpisode("1", scene.name, start)})
         out = [obs] + [env.step(a)[0] for a in (1, 1, 2, 1)]
         runs.append((out, env.ground_truth()))
     (a, truth_a), (b, truth_b) = runs
     assert all(set(o) == {"depth", "odometry"} for o in a)
-    for oa, ob in zip(a, b):
+    for oa, ob in zip(a, b, strict=True):
         np.testing.assert_allclose(oa["depth"], ob["depth"], atol=1e-4)
         np.testing.assert_array_equal(oa["odometry"], ob["odometry"])
     np.testing.assert_allclose(truth_b.pose - truth_a.pose, [10.0, 5.0, 0.0], atol=1e-9)
@@ -92,7 +94,7 @@ def test_same_seed_same_observations():
         return out, env.ground_truth().pose
 
     (a, pa), (b, pb), (c, pc) = rollout(3), rollout(3), rollout(4)
-    for oa, ob in zip(a, b):
+    for oa, ob in zip(a, b, strict=True):
         for k in oa:
             np.testing.assert_array_equal(oa[k], ob[k])
     np.testing.assert_array_equal(pa, pb)
@@ -101,7 +103,8 @@ def test_same_seed_same_observations():
     env = UpenEnv(Config(sensor={**SMALL, "depth_noise": True}), task="pointnav", scenes=SCENES)
     first = env.reset(seed=5, options={"episode": NAV})[0]["depth"]
     env.step(Action.MOVE_FORWARD)
-    np.testing.assert_array_equal(env.reset(seed=5, options={"episode": NAV})[0]["depth"], first)  # cached renderer
+    again = env.reset(seed=5, options={"episode": NAV})[0]["depth"]
+    np.testing.assert_array_equal(again, first)  # cached renderer
 
 
 def test_episode_end_stop_budget_and_collisions():

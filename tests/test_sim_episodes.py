@@ -4,8 +4,9 @@ import json
 import numpy as np
 import pytest
 
+from upen_pipeline.actions import Action
+from upen_pipeline.cli.episodes import main as episodes_cli
 from upen_pipeline.config import Config
-from upen_pipeline.episodes import main as episodes_cli
 from upen_pipeline.sim.episodes import (
     ExploreEpisode,
     PointNavEpisode,
@@ -18,7 +19,7 @@ from upen_pipeline.sim.episodes import (
     table_iv_stats,
 )
 from upen_pipeline.sim.geodesic import SceneGeometry
-from upen_pipeline.sim.robot import Action, Robot
+from upen_pipeline.sim.robot import Robot
 from upen_pipeline.sim.scene import Scene
 
 CFG = Config()
@@ -62,7 +63,8 @@ def test_pointnav_and_explore_sets(geometry):
     assert len(eps) == 6
     assert all(1.0 <= e.geodesic_distance <= 20.0 and e.gedr >= 1.1 for e in eps)
     explore = generate_scene_episodes(geometry, "explore", 4, seed=1, config=CFG)
-    assert all(isinstance(e, ExploreEpisode) and geometry.navigable.is_navigable(e.start_pose[:2]) for e in explore)
+    assert all(isinstance(e, ExploreEpisode) for e in explore)
+    assert all(geometry.navigable.is_navigable(e.start_pose[:2]) for e in explore)
     with pytest.raises(ValueError, match="unknown episode set"):
         generate_scene_episodes(geometry, "pointnav-easy", 1)
 
@@ -89,7 +91,8 @@ def test_json_gz_round_trip(tmp_path, hard):
     first = raw["episodes"][0]
     assert set(first) == {"episode_id", "scene_id", "start_position", "start_rotation", "goals", "info"}
     assert first["start_position"][2] == 0.0 and first["goals"][0]["radius"] == 0.2
-    assert set(first["info"]) == {"geodesic_distance", "euclidean_distance", "geo_to_euclid_ratio", "difficulty"}
+    info_keys = {"geodesic_distance", "euclidean_distance", "geo_to_euclid_ratio", "difficulty"}
+    assert set(first["info"]) == info_keys
     loaded = load_episodes(path, CFG, scenes={"u-room": u_scene()})
     assert loaded == hard
     _, meta = read_episode_file(path)

@@ -7,10 +7,10 @@ from scipy import ndimage
 
 from upen_pipeline.config import SceneConfig, SensorConfig
 from upen_pipeline.geometry import GridSpec
+from upen_pipeline.map_classes import FREE, OCCUPIED, UNKNOWN
+from upen_pipeline.sim.catalog import load_scene
 from upen_pipeline.sim.floorplans import load_floorplan, mask_to_rects, read_houseexpo, read_ros_map
 from upen_pipeline.sim.renderer import DepthRenderer
-from upen_pipeline.sim.scene import FREE, OCCUPIED, UNKNOWN
-from upen_pipeline.sim.scenes import load_scene
 
 # A 6 x 8 map, image row 0 = top. 0 black = occupied, 254 white = free, 205 grey = unknown.
 B, W, G = 0, 254, 205
@@ -26,7 +26,10 @@ IMAGE = np.array(
     dtype=np.uint8,
 )
 CLASSES_TOP_DOWN = np.where(IMAGE == B, OCCUPIED, np.where(IMAGE == W, FREE, UNKNOWN)).astype(np.uint8)
-ROS_YAML = "image: {image}\nresolution: 0.1\norigin: [{x}, {y}, {yaw}]\nnegate: {negate}\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
+ROS_YAML = (
+    "image: {image}\nresolution: 0.1\norigin: [{x}, {y}, {yaw}]\nnegate: {negate}\n"
+    "occupied_thresh: 0.65\nfree_thresh: 0.196\n"
+)
 
 
 def write_map(tmp_path, image=IMAGE, name="map.pgm", x=-1.0, y=2.0, yaw=0.0, negate=0, text=None):

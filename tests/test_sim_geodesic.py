@@ -1,7 +1,13 @@
 import numpy as np
 import pytest
 
-from upen_pipeline.sim.geodesic import ClearanceField, NavigableGrid
+from upen_pipeline.sim.geodesic import (
+    ClearanceField,
+    NavigableGrid,
+    clearance_cells,
+    navigable_components,
+    navigable_mask,
+)
 from upen_pipeline.sim.scene import Scene
 
 R = 0.18
@@ -10,7 +16,8 @@ R = 0.18
 def room_scene(width=12.0, depth=10.0, inner=(), t=0.1, h=2.5):
     """A floor [0, width] x [0, depth] with outer walls (faces on the floor's edges) and extra wall boxes."""
     floor = [0.0, 0.0, -0.05, width, depth, 0.0]
-    rects = [(-t, -t, width + t, 0), (-t, depth, width + t, depth + t), (-t, 0, 0, depth), (width, 0, width + t, depth)]
+    rects = [(-t, -t, width + t, 0), (-t, depth, width + t, depth + t)]
+    rects += [(-t, 0, 0, depth), (width, 0, width + t, depth)]
     rects += list(inner)
     boxes = [floor] + [[x0, y0, 0.0, x1, y1, h] for x0, y0, x1, y1 in rects]
     return Scene("room", np.array(boxes), ["floor"] + ["wall"] * len(rects), np.array([floor]), h)
@@ -102,14 +109,16 @@ def test_clearance_is_a_tight_lower_bound():
     for res in (0.05, 0.025):
         field = ClearanceField.from_scene(scene, res, 0.25, 2.25)
         pts = np.random.default_rng(0).uniform([0.05, 0.05], [5.95, 3.95], size=(500, 2))
-        true = np.min([pts[:, 0], 6.0 - pts[:, 0], pts[:, 1], 4.0 - pts[:, 1]], axis=0)  # distance to the faces
+        # distance to the faces
+        true = np.min([pts[:, 0], 6.0 - pts[:, 0], pts[:, 1], 4.0 - pts[:, 1]], axis=0)
         c = field(pts)
         assert np.all(c <= true + 1e-9) and np.all(c >= true - res - 1e-9)
     assert field(np.array([100.0, 0.0])) < 0
 
 
 def test_components_and_island_radius():
-    scene = room_scene(6.0, 4.0, inner=[(2.9, 0.0, 3.1, 4.0), (4.5, 0.0, 4.6, 4.0)])  # rooms 2.9, 1.4, 1.4 wide
+    # rooms 2.9, 1.4, 1.4 wide
+    scene = room_scene(6.0, 4.0, inner=[(2.9, 0.0, 3.1, 4.0), (4.5, 0.0, 4.6, 4.0)])
     nav = grid(scene)
     big = nav.largest_component()
     assert big[nav.cell_of((1.0, 2.0))] and not big[nav.cell_of((5.3, 2.0))]
@@ -131,3 +140,26 @@ def test_shortest_path_descends_to_the_goal(walled_room):
     geo = walled_room.geodesic_distance(a, b)
     assert geo * 0.99 <= length <= geo * 1.09  # a staircase of cell centres
     assert path[:, 1].max() > WALL[3]  # it goes over the top of the wall
+
+
+def test_shortest_path_edge_cases(walled_room):
+    b = np.array([3.0, 2.0])
+    start_cell = walled_room.cell_of((9.0, 2.0))
+    assert len(walled_room.shortest_path((9.0, 2.0), b, max_cells=5)) == 5  # stopped early, goal not added
+    off_grid = walled_room.spec.cell_to_world(np.array([-1, start_cell[1]]))  # a cell below the grid
+    assert len(walled_room.shortest_path(off_grid, b)) == 0
+    inside = walled_room.shortest_path((9.0, 2.0), b)
+    np.testing.assert_allclose(inside[0], walled_room.spec.cell_to_world(np.array(start_cell)))
+
+
+def test_grid_only_navigability_is_the_navigable_grid_rule():
+    assert clearance_cells(0.05) == pytest.approx((0.18 + 0.05) / 0.05)
+    for inner in ([], [(2.9, 0.0, 3.1, 4.0), (4.5, 0.0, 4.6, 4.0)]):
+        scene = room_scene(6.0, 4.0, inner=inner)
+        gt, spec = scene.ground_truth(scene.grid_spec(0.05))
+        mask = navigable_mask(gt, 0.05, R)
+        assert np.array_equal(mask, NavigableGrid(gt, spec, R).navigable)
+        _, n = navigable_components(mask)
+        assert n == 1 + len(inner)  # the inner walls cut the room into 1 + len(inner) parts
+    diagonal = np.eye(3, dtype=bool)  # touching corners only: three components under 4-connectivity
+    assert navigable_components(diagonal)[1] == 3

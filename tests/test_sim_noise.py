@@ -50,7 +50,8 @@ def test_odometry_noise_level_scales_and_stop_is_exact():
 
 
 def test_odometry_is_deterministic_per_seed():
-    np.testing.assert_array_equal(OdometryNoise(seed=7).sample(3, size=5), OdometryNoise(seed=7).sample(3, size=5))
+    a, b = OdometryNoise(seed=7).sample(3, size=5), OdometryNoise(seed=7).sample(3, size=5)
+    np.testing.assert_array_equal(a, b)
     assert not np.array_equal(OdometryNoise(seed=7).sample(3), OdometryNoise(seed=8).sample(3))
     with pytest.raises(ValueError, match="noise_level"):
         OdometryNoise(noise_level=-1)

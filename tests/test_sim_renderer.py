@@ -4,9 +4,9 @@ import pytest
 
 from upen_pipeline.camera import world_from_camera
 from upen_pipeline.config import SensorConfig
+from upen_pipeline.sim.catalog import load_scene
 from upen_pipeline.sim.renderer import DepthRenderer, camera_ray_directions
 from upen_pipeline.sim.scene import Scene
-from upen_pipeline.sim.scenes import load_scene
 
 
 def wall_scene(extra_boxes=()) -> Scene:

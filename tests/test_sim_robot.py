@@ -1,10 +1,11 @@
 import numpy as np
 import pytest
 
+from upen_pipeline.actions import Action
 from upen_pipeline.config import RobotConfig
 from upen_pipeline.sim.geodesic import ClearanceField
 from upen_pipeline.sim.noise import ActuationNoise
-from upen_pipeline.sim.robot import Action, Robot
+from upen_pipeline.sim.robot import Robot
 from upen_pipeline.sim.scene import Scene
 
 RADIUS, SUBSTEP = 0.18, 0.01
@@ -13,7 +14,8 @@ RADIUS, SUBSTEP = 0.18, 0.01
 def room_scene(width=6.0, depth=4.0, inner=(), walls=True, t=0.1, h=2.5):
     """A floor [0, width] x [0, depth] with outer walls (faces on the floor's edges) and extra wall boxes."""
     floor = [0.0, 0.0, -0.05, width, depth, 0.0]
-    outer = [(-t, -t, width + t, 0), (-t, depth, width + t, depth + t), (-t, 0, 0, depth), (width, 0, width + t, depth)]
+    outer = [(-t, -t, width + t, 0), (-t, depth, width + t, depth + t)]
+    outer += [(-t, 0, 0, depth), (width, 0, width + t, depth)]
     rects = (outer if walls else []) + list(inner)
     boxes = [floor] + [[x0, y0, 0.0, x1, y1, h] for x0, y0, x1, y1 in rects]
     return Scene("room", np.array(boxes), ["floor"] + ["wall"] * len(rects), np.array([floor]), h)

@@ -6,20 +6,13 @@ from enum import Enum
 
 import numpy as np
 import pytest
-from test_slam_icp import CAMERA_HEIGHT, ROOM, WALL, intrinsics, make_scene, render
 
 from slam import IcpConfig, SlamConfig, SlamFrontend, se2
 
-K = intrinsics()
 FORWARD = ("MOVE_FORWARD", np.array([0.25, 0.0, 0.0]))
 LEFT = ("TURN_LEFT", np.array([0.0, 0.0, np.deg2rad(10.0)]))
 RIGHT = ("TURN_RIGHT", np.array([0.0, 0.0, -np.deg2rad(10.0)]))
 START = np.array([1.0, 3.0, 0.0])
-
-
-@pytest.fixture(scope="module")
-def room():
-    return make_scene(ROOM)
 
 
 def rectangle(long_side, short_side, extra=()):
@@ -30,17 +23,17 @@ def rectangle(long_side, short_side, extra=()):
     return actions[:-9] + list(extra)
 
 
-def drive(scene, actions, config, bias, noise, seed=0, start=START):
+def drive(rig, scene, actions, config, bias, noise, seed=0, start=START):
     """Run the front end along `actions`; return true, dead-reckoned and estimated poses and the estimates."""
     rng = np.random.default_rng(seed)
-    frontend = SlamFrontend(K, config)
-    frontend.reset(start, render(scene, K, start))
+    frontend = SlamFrontend(rig.K, config)
+    frontend.reset(start, rig.render(scene, start))
     truth, dead, estimates = [start], [start], []
     for name, motion in actions:
         truth.append(se2.compose(truth[-1], motion))
         reading = se2.compose(motion, np.asarray(bias) + rng.normal(0.0, noise))
         dead.append(se2.compose(dead[-1], reading))
-        estimates.append(frontend.step(reading, render(scene, K, truth[-1]), name))
+        estimates.append(frontend.step(reading, rig.render(scene, truth[-1]), name))
     return np.array(truth), np.array(dead), frontend, estimates
 
 
@@ -58,10 +51,10 @@ def noisy_config(sigma_xy=0.03, sigma_yaw=ONE_DEGREE, **kw):
     )
 
 
-def test_rendered_trajectory_ate_is_a_quarter_of_dead_reckoning(room):
+def test_rendered_trajectory_ate_is_a_quarter_of_dead_reckoning(box_rig, box_room):
     # ~3 cm / 1 deg per step of bias + noise: far worse than the real odometry, on purpose.
     bias, noise = (0.02, -0.01, np.deg2rad(0.7)), (0.01, 0.01, np.deg2rad(0.3))
-    truth, dead, frontend, estimates = drive(room, rectangle(6, 3), noisy_config(), bias, noise)
+    truth, dead, frontend, estimates = drive(box_rig, box_room, rectangle(6, 3), noisy_config(), bias, noise)
     assert len(truth) == 46
     online = np.array([START] + [e.pose for e in estimates])
     final = frontend.trajectory()
@@ -77,11 +70,12 @@ def test_rendered_trajectory_ate_is_a_quarter_of_dead_reckoning(room):
         assert {"cloud", "icp", "graph", "loop", "total"} <= set(e.timings)
 
 
-def test_turn_in_place_and_forward_steps_are_recovered(room):
+def test_turn_in_place_and_forward_steps_are_recovered(box_rig, box_room):
     actions = [RIGHT] * 9 + [FORWARD] * 4 + [LEFT] * 3
     start = np.array([5.0, 3.5, 0.5])
     truth, _, _, estimates = drive(
-        room,
+        box_rig,
+        box_room,
         actions,
         noisy_config(),
         (0.01, 0.01, np.deg2rad(0.5)),
@@ -99,20 +93,19 @@ def test_turn_in_place_and_forward_steps_are_recovered(room):
     assert np.hypot(final_err[0], final_err[1]) < 0.03 and abs(final_err[2]) < np.deg2rad(0.5)
 
 
-def test_featureless_wall_falls_back_to_odometry():
-    scene = make_scene(WALL)
+def test_featureless_wall_falls_back_to_odometry(box_rig, featureless_wall):
     start, truth = np.zeros(3), np.array([0.25, 0.0, 0.0])
     reading = np.array([0.25, 0.03, 0.0])  # odometry 3 cm off along the wall
-    depth0, depth1 = render(scene, K, start), render(scene, K, truth)
+    depth0, depth1 = box_rig.render(featureless_wall, start), box_rig.render(featureless_wall, truth)
     odometry_pose = se2.compose(start, reading)
 
-    strict = SlamFrontend(K, noisy_config(use_partial_icp=False))
+    strict = SlamFrontend(box_rig.K, noisy_config(use_partial_icp=False))
     strict.reset(start, depth0)
     est = strict.step(reading, depth1, "MOVE_FORWARD")
     assert not est.icp_ok and not est.icp_partial and "degenerate translation" in est.icp_reason
     assert np.allclose(est.pose, odometry_pose, atol=1e-6)
 
-    partial = SlamFrontend(K, noisy_config())
+    partial = SlamFrontend(box_rig.K, noisy_config())
     partial.reset(start, depth0)
     est = partial.step(reading, depth1, "MOVE_FORWARD")
     assert not est.icp_ok and est.icp_partial
@@ -121,9 +114,9 @@ def test_featureless_wall_falls_back_to_odometry():
 
 
 @pytest.mark.parametrize("bad", ["zeros", "nan"])
-def test_invalid_depth_frames_do_not_crash(room, bad):
-    frontend = SlamFrontend(K, noisy_config())
-    frontend.reset(START, render(room, K, START))
+def test_invalid_depth_frames_do_not_crash(box_rig, box_room, bad):
+    frontend = SlamFrontend(box_rig.K, noisy_config())
+    frontend.reset(START, box_rig.render(box_room, START))
     truth = [START]
     for _ in range(3):
         truth.append(se2.compose(truth[-1], FORWARD[1]))
@@ -132,22 +125,22 @@ def test_invalid_depth_frames_do_not_crash(room, bad):
     est = frontend.step(reading, invalid, "MOVE_FORWARD")
     assert not est.icp_ok and "too few points" in est.icp_reason
     assert np.allclose(est.pose, se2.compose(START, reading), atol=1e-6)
-    half = render(room, K, truth[2])
+    half = box_rig.render(box_room, truth[2])
     half[::2] = np.nan  # partly invalid frames are fine
     est = frontend.step(reading, half, "MOVE_FORWARD")
     # ICP against the last valid frame (two steps back) pulls the pose back onto the truth.
     assert est.icp_ok, est.icp_reason
     assert np.linalg.norm(est.pose[:2] - truth[2][:2]) < 0.01
-    est = frontend.step(FORWARD[1], render(room, K, truth[3]), "MOVE_FORWARD")
+    est = frontend.step(FORWARD[1], box_rig.render(box_room, truth[3]), "MOVE_FORWARD")
     assert est.icp_ok and np.all(np.isfinite(frontend.trajectory()))
 
 
-def test_loop_closure_corrects_drift_on_revisit(room):
+def test_loop_closure_corrects_drift_on_revisit(box_rig, box_room):
     # Frame-to-frame ICP off (no cloud ever has 10^9 points): only odometry and loop closures remain.
     config = noisy_config(0.01, np.deg2rad(0.3), icp=IcpConfig(min_points=10**9))
     actions = rectangle(8, 4, extra=[LEFT] * 9 + [FORWARD] * 6)
     bias, noise = (0.004, 0.0, np.deg2rad(0.15)), (0.002, 0.002, np.deg2rad(0.05))
-    truth, dead, frontend, estimates = drive(room, actions, config, bias, noise, seed=1)
+    truth, dead, frontend, estimates = drive(box_rig, box_room, actions, config, bias, noise, seed=1)
     closed = [k for k, e in enumerate(estimates, start=1) if e.loop_closed]
     assert closed, "no loop closure on an exact revisit"
     first = estimates[closed[0] - 1]
@@ -160,10 +153,10 @@ def test_loop_closure_corrects_drift_on_revisit(room):
 
 
 @pytest.mark.parametrize("register_to", ["frame", "keyframe"])
-def test_both_icp_references_track_the_rendered_trajectory(room, register_to):
+def test_both_icp_references_track_the_rendered_trajectory(box_rig, box_room, register_to):
     bias, noise = (0.02, -0.01, np.deg2rad(0.7)), (0.01, 0.01, np.deg2rad(0.3))
     config = dataclasses.replace(noisy_config(), register_to=register_to)
-    truth, dead, frontend, estimates = drive(room, rectangle(6, 3), config, bias, noise)
+    truth, dead, frontend, estimates = drive(box_rig, box_room, rectangle(6, 3), config, bias, noise)
     online = np.array([START] + [e.pose for e in estimates])
     assert ate(online, truth) <= 0.25 * ate(dead, truth)
     last_keyframe = frontend.keyframes()[-1][0]
@@ -173,12 +166,12 @@ def test_both_icp_references_track_the_rendered_trajectory(room, register_to):
         SlamConfig(register_to="map")
 
 
-def test_action_names_and_bad_inputs():
+def test_action_names_and_bad_inputs(box_rig):
     class Action(Enum):
         STOP = 0
         MOVE_FORWARD = 1
 
-    frontend = SlamFrontend(K)
+    frontend = SlamFrontend(box_rig.K)
     forward = frontend.odometry_covariance("MOVE_FORWARD")
     assert np.allclose(frontend.odometry_covariance(1), forward)
     assert np.allclose(frontend.odometry_covariance(Action.MOVE_FORWARD), forward)
@@ -197,4 +190,4 @@ def test_action_names_and_bad_inputs():
     with pytest.raises(ValueError, match="odometry_sigmas"):
         SlamConfig(default_odometry_sigmas=(0.01, 0.0, 0.01))
     assert dataclasses.replace(SlamConfig(), voxel=0.05).voxel == 0.05
-    assert CAMERA_HEIGHT == SlamConfig().camera_height
+    assert box_rig.camera_height == SlamConfig().camera_height

@@ -14,97 +14,36 @@ from slam.icp import (
     register,
 )
 
-CAMERA_HEIGHT = 1.25
 
-
-def box(x0, y0, z0, x1, y1, z1):
-    return o3d.geometry.TriangleMesh.create_box(x1 - x0, y1 - y0, z1 - z0).translate((x0, y0, z0))
-
-
-def make_scene(boxes):
-    mesh = box(*boxes[0])
-    for b in boxes[1:]:
-        mesh += box(*b)
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
-    return scene
-
-
-ROOM = [
-    (0, 0, -0.1, 8, 6, 0),  # floor slab, top at z = 0
-    (-0.1, -0.1, 0, 8.1, 0, 2.5),
-    (-0.1, 6, 0, 8.1, 6.1, 2.5),
-    (-0.1, 0, 0, 0, 6, 2.5),
-    (8, 0, 0, 8.1, 6, 2.5),
-    (4, 0, 0, 4.1, 2.5, 2.5),  # partition wall
-    (1, 4.5, 0, 2.2, 5.3, 0.8),
-    (6, 1, 0, 7, 2, 1.2),
-    (5.5, 4.5, 0, 6.0, 5.0, 1.6),
-    (2.5, 1.0, 0, 3.0, 1.4, 0.5),
-]
-WALL = [(-20, -20, -0.1, 20, 20, 0), (3.0, -20, 0, 3.1, 20, 4.0)]  # floor and one large wall facing +x
-CORRIDOR = [(-60, -5, -0.1, 60, 5, 0), (-60, 1.0, 0, 60, 1.1, 2.5), (-60, -1.1, 0, 60, -1.0, 2.5)]
-
-
-def intrinsics(w=256, h=256, hfov_deg=90.0):
-    f = (w / 2) / np.tan(np.deg2rad(hfov_deg) / 2)
-    return np.array([[f, 0, w / 2], [0, f, h / 2], [0, 0, 1.0]])
-
-
-def world_from_camera(pose, height=CAMERA_HEIGHT):
-    x, y, yaw = pose
-    T = np.eye(4)  # camera axes x right, y down, z forward
-    T[:3, 0] = [np.sin(yaw), -np.cos(yaw), 0]
-    T[:3, 1] = [0, 0, -1]
-    T[:3, 2] = [np.cos(yaw), np.sin(yaw), 0]
-    T[:3, 3] = [x, y, height]
-    return T
-
-
-def render(scene, K, pose, w=256, h=256):
-    rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(
-        o3d.core.Tensor(K), o3d.core.Tensor(np.linalg.inv(world_from_camera(pose))), w, h
-    )
-    depth = scene.cast_rays(rays)["t_hit"].numpy().astype(np.float32)  # z-depth: ray dirs have z_cam = 1
-    depth[~np.isfinite(depth)] = 0.0
-    return depth
-
-
-K = intrinsics()
-
-
-@pytest.fixture(scope="module")
-def room():
-    return make_scene(ROOM)
-
-
-def clouds(scene, pose_a, pose_b, **kw):
+def clouds(rig, scene, pose_a, pose_b, **kw):
+    """(source, target) clouds: the frame at pose_b registered against the one at pose_a."""
     kw = {"max_depth": 10.0, **kw}
     return (
-        depth_to_cloud(render(scene, K, pose_b), K, CAMERA_HEIGHT, **kw),
-        depth_to_cloud(render(scene, K, pose_a), K, CAMERA_HEIGHT, **kw),
+        depth_to_cloud(rig.render(scene, pose_b), rig.K, rig.camera_height, **kw),
+        depth_to_cloud(rig.render(scene, pose_a), rig.K, rig.camera_height, **kw),
     )
 
 
 @pytest.mark.parametrize("stride", [1, 2])
-def test_cloud_points_lie_on_the_rendered_surfaces(room, stride):
+def test_cloud_points_lie_on_the_rendered_surfaces(box_rig, box_room, stride):
     pose = np.array([2.0, 3.0, 0.3])
+    depth = box_rig.render(box_room, pose)
     cloud = depth_to_cloud(
-        render(room, K, pose), K, CAMERA_HEIGHT, voxel=1e-4, floor_height=None, max_depth=20.0, stride=stride
+        depth, box_rig.K, box_rig.camera_height, voxel=1e-4, floor_height=None, max_depth=20.0, stride=stride
     )
     pts = np.asarray(cloud.points)
     assert len(pts) > 5000 // stride**2
     T = se2.to_matrix3d(pose)
     world = pts @ T[:3, :3].T + T[:3, 3]
-    dist = room.compute_distance(o3d.core.Tensor(world.astype(np.float32))).numpy()
+    dist = box_room.compute_distance(o3d.core.Tensor(world.astype(np.float32))).numpy()
     assert dist.max() < 1e-3  # the half-pixel shift is right; without it points miss by ~1 cm
 
 
-def test_cloud_drops_floor_invalid_and_far_points(room):
-    depth = render(room, K, np.array([2.0, 3.0, 0.3]))
+def test_cloud_drops_floor_invalid_and_far_points(box_rig, box_room):
+    depth = box_rig.render(box_room, np.array([2.0, 3.0, 0.3]))
     depth[:10] = np.nan
     depth[10:20] = np.inf
-    cloud = depth_to_cloud(depth, K, CAMERA_HEIGHT, max_depth=4.0, voxel=0.05)
+    cloud = depth_to_cloud(depth, box_rig.K, box_rig.camera_height, max_depth=4.0, voxel=0.05)
     pts = np.asarray(cloud.points)
     assert pts[:, 2].min() >= 0.05
     assert np.linalg.norm(pts[:, :2], axis=1).max() < 4.0 * np.sqrt(2) + 0.1
@@ -112,10 +51,10 @@ def test_cloud_drops_floor_invalid_and_far_points(room):
 
 
 @pytest.mark.parametrize("method", ["generalized", "point_to_plane"])
-def test_recovers_known_offset(room, method):
+def test_recovers_known_offset(box_rig, box_room, method):
     pose_a = np.array([2.0, 3.2, 0.2])
     truth = np.array([0.20, -0.05, np.deg2rad(6.0)])
-    source, target = clouds(room, pose_a, se2.compose(pose_a, truth))
+    source, target = clouds(box_rig, box_room, pose_a, se2.compose(pose_a, truth))
     init = se2.compose(truth, np.array([0.03, -0.02, np.deg2rad(1.0)]))  # odometry-like error
     result = register(source, target, init, IcpConfig(method=method))
     err = se2.between(truth, result.delta)
@@ -129,21 +68,20 @@ def test_recovers_known_offset(room, method):
     assert result.fitness > 0.8 and result.num_correspondences > 500
 
 
-def test_recovers_pure_rotation(room):
+def test_recovers_pure_rotation(box_rig, box_room):
     pose_a = np.array([5.0, 3.5, 2.5])
     truth = np.array([0.0, 0.0, np.deg2rad(-10.0)])
-    source, target = clouds(room, pose_a, se2.compose(pose_a, truth))
+    source, target = clouds(box_rig, box_room, pose_a, se2.compose(pose_a, truth))
     result = register(source, target, np.array([0.01, 0.01, np.deg2rad(-9.0)]), IcpConfig())
     err = se2.between(truth, result.delta)
     assert result.ok, result.reason
     assert np.hypot(err[0], err[1]) < 0.01 and abs(err[2]) < np.deg2rad(0.5)
 
 
-def test_featureless_wall_is_degenerate_along_the_wall():
-    scene = make_scene(WALL)
+def test_featureless_wall_is_degenerate_along_the_wall(box_rig, featureless_wall):
     pose_a = np.array([0.0, 0.0, 0.0])
     truth = np.array([0.05, 0.10, 0.0])
-    source, target = clouds(scene, pose_a, se2.compose(pose_a, truth))
+    source, target = clouds(box_rig, featureless_wall, pose_a, se2.compose(pose_a, truth))
     init = np.array([0.05, 0.13, 0.0])  # odometry 3 cm off along the wall
     result = register(source, target, init, IcpConfig())
     assert not result.ok
@@ -156,19 +94,18 @@ def test_featureless_wall_is_degenerate_along_the_wall():
     assert abs(result.delta[0] - truth[0]) < 5e-3 and abs(result.delta[2]) < np.deg2rad(0.3)
 
 
-def test_corridor_is_degenerate_along_its_axis():
-    scene = make_scene(CORRIDOR)
+def test_corridor_is_degenerate_along_its_axis(box_rig, corridor):
     truth = np.array([0.25, 0.0, 0.0])
-    source, target = clouds(scene, np.zeros(3), truth, max_depth=6.0)
+    source, target = clouds(box_rig, corridor, np.zeros(3), truth, max_depth=6.0)
     result = register(source, target, np.array([0.22, 0.01, 0.0]), IcpConfig())
     assert not result.ok and "degenerate translation" in result.reason
     assert abs(result.weakest_direction[0]) > 0.95  # unconstrained: forward, along the corridor
 
 
-def test_gate_rejects_disagreement_with_odometry(room):
+def test_gate_rejects_disagreement_with_odometry(box_rig, box_room):
     pose_a = np.array([2.0, 3.2, 0.2])
     truth = np.array([0.25, 0.0, 0.0])
-    source, target = clouds(room, pose_a, se2.compose(pose_a, truth))
+    source, target = clouds(box_rig, box_room, pose_a, se2.compose(pose_a, truth))
     odometry = np.array([0.33, 0.0, 0.0])  # 8 cm off, but claimed accurate to 5 mm
     tight = IcpConfig(gate_min_sigmas=(0.005, 0.005, np.deg2rad(0.2)))
     result = register(source, target, odometry, tight, odometry_covariance=np.diag([1e-6, 1e-6, 1e-6]))
@@ -178,9 +115,10 @@ def test_gate_rejects_disagreement_with_odometry(room):
     assert relaxed.ok, relaxed.reason
 
 
-def test_too_few_points_is_reported(room):
-    empty = depth_to_cloud(np.zeros((256, 256), np.float32), K, CAMERA_HEIGHT)
-    full = depth_to_cloud(render(room, K, np.array([2.0, 3.0, 0.0])), K, CAMERA_HEIGHT)
+def test_too_few_points_is_reported(box_rig, box_room):
+    K, height = box_rig.K, box_rig.camera_height
+    empty = depth_to_cloud(np.zeros((256, 256), np.float32), K, height)
+    full = depth_to_cloud(box_rig.render(box_room, np.array([2.0, 3.0, 0.0])), K, height)
     assert len(empty.points) == 0
     result = register(empty, full, np.array([0.25, 0.0, 0.0]))
     assert not result.ok and "too few points" in result.reason
@@ -228,13 +166,14 @@ def test_planar_information_marginalises_out_of_plane_dofs():
     assert cond.ratios[0] < 1e-6 and abs(cond.vectors[1, 0]) == pytest.approx(1.0)
 
 
-def test_bad_inputs_raise_clear_errors(room):
+def test_bad_inputs_raise_clear_errors(box_rig, box_room):
+    K, height = box_rig.K, box_rig.camera_height
     with pytest.raises(ValueError, match="depth"):
-        depth_to_cloud(np.zeros((4, 4, 3)), K, CAMERA_HEIGHT)
+        depth_to_cloud(np.zeros((4, 4, 3)), K, height)
     with pytest.raises(ValueError, match="K"):
-        depth_to_cloud(np.zeros((4, 4)), np.eye(2), CAMERA_HEIGHT)
+        depth_to_cloud(np.zeros((4, 4)), np.eye(2), height)
     with pytest.raises(ValueError, match="method"):
         IcpConfig(method="ndt")
-    cloud = depth_to_cloud(render(room, K, np.array([2.0, 3.0, 0.0])), K, CAMERA_HEIGHT)
+    cloud = depth_to_cloud(box_rig.render(box_room, np.array([2.0, 3.0, 0.0])), K, height)
     with pytest.raises(ValueError, match="init_delta"):
         register(cloud, cloud, np.array([0.0, np.nan, 0.0]))

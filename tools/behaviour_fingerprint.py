@@ -32,7 +32,7 @@ def run_all(out: Path, extra: list[str]) -> dict:
     for task, plan in (("explore", EXPLORE), ("pointnav", POINTNAV)):
         for method in plan["methods"]:
             run_dir = out / f"{task}-{method}"
-            cmd = [sys.executable, "-m", "upen_pipeline.run", "--task", task, "--method", method,
+            cmd = [sys.executable, "-m", "upen_pipeline.cli.run", "--task", task, "--method", method,
                    "--scenes", "test", "--episodes", str(plan["episodes"]), "--steps", str(plan["steps"]),
                    "--seed", "0", "--out", str(run_dir), "--set", "eval.backend=process", *extra]
             print("$", " ".join(cmd[1:]), flush=True)
@@ -43,14 +43,20 @@ def run_all(out: Path, extra: list[str]) -> dict:
     return results
 
 
-def first_difference(a, b, path: str = "") -> str | None:
+def first_difference(a, b, path: str = "", added: set | None = None) -> str | None:
+    """The first place where `b` differs from the stored `a`; keys only `b` has are new measurements
+    (they change no behaviour) and are collected in `added` instead."""
     if type(a) is not type(b):
         return f"{path}: {a!r} != {b!r}"
     if isinstance(a, dict):
         for k in sorted(set(a) | set(b)):
-            if k not in a or k not in b:
-                return f"{path}.{k}: present on one side only"
-            d = first_difference(a[k], b[k], f"{path}.{k}")
+            if k not in b:
+                return f"{path}.{k}: missing now"
+            if k not in a:
+                if added is not None:
+                    added.add(k)
+                continue
+            d = first_difference(a[k], b[k], f"{path}.{k}", added)
             if d:
                 return d
         return None
@@ -58,7 +64,7 @@ def first_difference(a, b, path: str = "") -> str | None:
         if len(a) != len(b):
             return f"{path}: {len(a)} != {len(b)} items"
         for i, (x, y) in enumerate(zip(a, b)):
-            d = first_difference(x, y, f"{path}[{i}]")
+            d = first_difference(x, y, f"{path}[{i}]", added)
             if d:
                 return d
         return None
@@ -80,11 +86,12 @@ def main(argv=None) -> int:
         print(f"recorded {sum(map(len, results.values()))} episodes in {args.file}")
         return 0
     stored = json.loads(args.file.read_text())
-    diff = first_difference(stored, results)
+    added: set = set()
+    diff = first_difference(stored, results, added=added)
     if diff:
         print(f"behaviour changed: {diff}")
         return 1
-    print(f"identical: {sum(map(len, results.values()))} episodes")
+    print(f"identical: {sum(map(len, results.values()))} episodes" + (f" (new fields: {sorted(added)})" if added else ""))
     return 0
 
 

@@ -1,19 +1,23 @@
 """Every setting of the pipeline as pydantic models, loaded from safe YAML with dotted overrides.
 
-    cfg = load_config("configs/explore.yaml", ["planner.name=BITstar", "eval.episodes=3"])
+    cfg = load_config("explore", ["planner.name=BITstar", "eval.episodes=3"])   # a packaged config
+    cfg = load_config("my_setup.yaml")                                          # a user's own file
 
-Unknown keys and bad values are rejected with the offending dotted key named.
+Packaged configs (`upen_pipeline/configs/*.yaml`) ship with the package, so names work from any
+working directory. Unknown keys and bad values are rejected with the offending dotted key named.
 """
 
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 from typing import Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+# The package is installed as a directory (never zipped), so the resource is a real path.
+PACKAGED_CONFIG_DIR = Path(str(resources.files("upen_pipeline").joinpath("configs")))
 
 
 class _Section(BaseModel):
@@ -87,9 +91,14 @@ class PredictorConfig(_Section):
     downsample: int = Field(2, ge=1)  # predict at resolution * downsample, upsample back
     weights: str = "default"  # "default" = the shipped ensemble, else a .safetensors path
     predict_every: int = Field(1, ge=1)
+    # How member maps fuse predictions: per-cell running averages ("average": the disagreement
+    # survives over time) or tempered log-odds ("logodds": saturates into agreement; for comparison).
+    fusion: Literal["average", "logodds"] = "logodds"
+    memory: float = Field(20.0, ge=1.0)  # "average": at most this many predictions averaged per cell
     prediction_weight: float = Field(0.3, gt=0.0)  # log-odds weight of one prediction (< 1: correlated)
     prediction_clamp: float = Field(3.0, gt=0.0)
-    threads: int = Field(1, ge=1)  # 1 beats 2 on a busy 2-core machine (model card); raise when idle
+    # torch threads per agent: evaluation runs one worker per core, so more threads would oversubscribe
+    threads: int = Field(1, ge=1)
 
 
 class PlannerConfig(_Section):
@@ -98,9 +107,13 @@ class PlannerConfig(_Section):
     goal_bias: float = Field(0.2, ge=0.0, le=1.0)
     candidates: int = Field(10, ge=1)
     max_iterations: int = Field(2500, ge=10)
-    time_limit: float = Field(2.0, gt=0.0)  # a safety cap: the iteration bound should stop solves (determinism)
+    time_limit: float = Field(2.0, gt=0.0)  # a safety cap: the iteration bound stops solves (determinism)
     occupied_threshold: float = Field(0.5, gt=0.0, lt=1.0)
     window_margin: float = Field(1.5, ge=0.0)  # m planned beyond the known part of the map
+    # What optimising planners (RRTstar, BITstar, FMT, ...) minimise: path length, or a cost built
+    # from the ensemble's maps (exploration: information from the variance; point-goal: length plus
+    # occupancy risk). Planners that cannot take an objective plan without it and say so.
+    objective: Literal["length", "ensemble"] = "length"
 
 
 class PolicyConfig(_Section):
@@ -110,6 +123,7 @@ class PolicyConfig(_Section):
     a1: float = 0.1
     a2: float = 0.5
     branch_length: float = Field(2.5, gt=0.0)
+    explore_far: bool = True  # nothing uncertain within a branch: paths to the most uncertain places
     min_uncertainty: float = Field(0.0, ge=0.0)  # exploration: best mean variance below this -> frontier
     stg_distance: float = Field(2.5, gt=0.0)
     success_radius: float = Field(0.2, gt=0.0)
@@ -122,7 +136,8 @@ class SlamConfig(_Section):
     keyframe_distance: float = Field(0.5, gt=0.0)
     keyframe_angle_deg: float = Field(15.0, gt=0.0)
     loop_radius: float = Field(1.0, gt=0.0)
-    register_to: Literal["frame", "keyframe"] = "keyframe"  # ICP reference of each new frame (keyframe: less drift)
+    # ICP reference of each new frame (keyframe: less drift)
+    register_to: Literal["frame", "keyframe"] = "keyframe"
     reanchor: bool = True  # rebuild the maps at the corrected poses after a loop closure
     reanchor_distance: float = Field(0.05, gt=0.0)  # m a past pose must move to trigger it
     reanchor_angle_deg: float = Field(1.0, gt=0.0)
@@ -198,17 +213,38 @@ def load_yaml(path: str | Path, what: str = "config file") -> dict:
     return data
 
 
+def config_names() -> list[str]:
+    """Names of the packaged configs ('default', 'explore', 'noisy', ...)."""
+    return sorted(p.stem for p in PACKAGED_CONFIG_DIR.glob("*.yaml"))
+
+
+def packaged_config(name: str | Path) -> Path | None:
+    """The packaged file of a bare name ('noisy' or 'noisy.yaml'); None when there is none."""
+    text = str(name)
+    if not text or Path(text).name != text:  # a path with folders is the user's file, never packaged
+        return None
+    path = PACKAGED_CONFIG_DIR / (text if text.endswith(".yaml") else f"{text}.yaml")
+    return path if path.is_file() else None
+
+
 def resolve_config_path(name: str | Path) -> Path:
-    """A config given as a path, or by name from configs/ ('noisy' -> configs/noisy.yaml)."""
+    """A config given as a path, or by packaged name ('noisy' -> upen_pipeline/configs/noisy.yaml).
+
+    An existing file wins over a packaged name; neither is one FileNotFoundError naming both.
+    """
     path = Path(name)
     if path.is_file():
         return path
-    candidate = CONFIG_DIR / f"{name}.yaml"
-    return candidate if candidate.is_file() else path
+    packaged = packaged_config(name)
+    if packaged is not None:
+        return packaged
+    raise FileNotFoundError(f"config file '{path}' does not exist and is not a packaged config "
+                            f"({', '.join(config_names())})")
 
 
 def config_tree(path: str | Path | None = None, overrides: list[str] | None = None) -> tuple[dict, str]:
-    """The raw settings tree: YAML file (optional, may `include:` others) <- dotted overrides; and its source."""
+    """The raw settings tree: YAML file (optional, may `include:` others) <- dotted overrides; and its
+    source."""
     tree: dict = {}
     source = "defaults"
     if path is not None:
@@ -241,7 +277,8 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
 def _merge(base: dict, top: dict) -> dict:
     out = dict(base)
     for key, value in top.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+        both_sections = isinstance(value, dict) and isinstance(out.get(key), dict)
+        out[key] = _merge(out[key], value) if both_sections else value
     return out
 
 
@@ -253,8 +290,22 @@ def _load_with_includes(path: Path, depth: int = 0) -> dict:
     includes = [includes] if isinstance(includes, str) else includes
     tree: dict = {}
     for name in includes:
-        tree = _merge(tree, _load_with_includes(resolve_config_path(path.parent / name), depth + 1))
+        tree = _merge(tree, _load_with_includes(_include_path(path, name), depth + 1))
     return _merge(tree, data)
+
+
+def _include_path(including: Path, name: str) -> Path:
+    """An include resolves beside the including file first, then among the packaged configs."""
+    if not isinstance(name, str):
+        raise ValueError(f"config file '{including}': include entries must be file names, got {name!r}")
+    beside = including.parent / name
+    if beside.is_file():
+        return beside
+    packaged = packaged_config(name)
+    if packaged is None:
+        raise FileNotFoundError(f"config file '{including}': include '{name}' is neither beside it nor a "
+                                f"packaged config ({', '.join(config_names())})")
+    return packaged
 
 
 def dump_config(cfg: Config) -> str:

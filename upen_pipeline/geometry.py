@@ -1,9 +1,12 @@
 """SE(2) poses and grid geometry: the base layer every other module (sim included) builds on.
 
-Conventions (DESIGN.md section 3): metres and radians; a world pose is (x, y, yaw) with yaw
-counter-clockwise from +x, wrapped to (-pi, pi]; a motion delta (dx, dy, dyaw) is expressed in the
-agent frame (x forward, y left) of the pose it starts from. Grids index [row, col] = [y, x] of the
-grid's own frame, cell (r, c) covering x in [x0 + c*res, x0 + (c+1)*res).
+Conventions: metres and radians; a world pose is (x, y, yaw) with yaw counter-clockwise from +x,
+wrapped to (-pi, pi] (+-pi both give +pi); a motion delta (dx, dy, dyaw) is expressed in the agent
+frame (x forward, y left) of the pose it starts from. Grids index [row, col] = [y, x] of the grid's own
+frame, cell (r, c) covering x in [x0 + c*res, x0 + (c+1)*res).
+
+The pose maths is `slam.se2` (one implementation for the product and the SLAM library, which must not
+import the product); it is re-exported here under the product's names.
 """
 
 from __future__ import annotations
@@ -12,37 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from slam.se2 import between, compose, transform_points
+from slam.se2 import wrap as wrap_angle
 
-def wrap_angle(angle):
-    """Wrap angles to (-pi, pi]."""
-    wrapped = np.mod(np.asarray(angle, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
-    wrapped = np.where(wrapped == -np.pi, np.pi, wrapped)
-    return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
-
-
-def compose(pose, delta) -> np.ndarray:
-    """pose ⊕ delta: apply an agent-frame motion to a world pose."""
-    x, y, yaw = np.asarray(pose, dtype=float)
-    dx, dy, dyaw = np.asarray(delta, dtype=float)
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([x + c * dx - s * dy, y + s * dx + c * dy, wrap_angle(yaw + dyaw)])
-
-
-def between(pose_a, pose_b) -> np.ndarray:
-    """The agent-frame delta that takes pose_a to pose_b (inverse of `compose`)."""
-    xa, ya, yawa = np.asarray(pose_a, dtype=float)
-    xb, yb, yawb = np.asarray(pose_b, dtype=float)
-    c, s = np.cos(yawa), np.sin(yawa)
-    dx, dy = xb - xa, yb - ya
-    return np.array([c * dx + s * dy, -s * dx + c * dy, wrap_angle(yawb - yawa)])
-
-
-def transform_points(pose, points_xy) -> np.ndarray:
-    """Agent-frame points (..., 2) -> world frame, for an agent at `pose`."""
-    x, y, yaw = np.asarray(pose, dtype=float)
-    c, s = np.cos(yaw), np.sin(yaw)
-    p = np.asarray(points_xy, dtype=float)
-    return np.stack([x + c * p[..., 0] - s * p[..., 1], y + s * p[..., 0] + c * p[..., 1]], axis=-1)
+__all__ = ["GridSpec", "between", "compose", "transform_points", "wrap_angle"]
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,9 @@
-"""Top-down figures of an episode: GT, observed map, predicted mean, uncertainty, trajectory, candidates.
+"""Top-down figures: an episode (GT, observed map, predicted mean, uncertainty, trajectory, candidates)
+and a scene (GT map, a rendered depth image and the camera frustum).
 
-Everything is drawn in the agent's map frame (start pose at the origin, facing +x); the GT is
-resampled into that frame through the true start pose, for display only.
+Episode figures are drawn in the agent's map frame (start pose at the origin, facing +x); the GT is
+resampled into that frame through the true start pose, for display only. Scene figures are drawn in
+the scene's world frame.
 """
 
 from __future__ import annotations
@@ -15,8 +17,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.colors import ListedColormap
 
-from upen_pipeline.eval.metrics import resample_to
-from upen_pipeline.geometry import between
+from upen_pipeline.camera import world_from_camera
+from upen_pipeline.config import Config
+from upen_pipeline.geometry import GridSpec, between
+from upen_pipeline.map_classes import FREE
+from upen_pipeline.mapping.grid import resample_to
 
 CLASS_COLOURS = ListedColormap(["#d9d9d9", "#303030", "#ffffff"])  # unknown, occupied, free
 
@@ -24,7 +29,8 @@ CLASS_COLOURS = ListedColormap(["#d9d9d9", "#303030", "#ffffff"])  # unknown, oc
 def _extent(spec, rows: slice, cols: slice):
     x0 = spec.origin_xy[0] + cols.start * spec.resolution
     y0 = spec.origin_xy[1] + rows.start * spec.resolution
-    return (x0, x0 + (cols.stop - cols.start) * spec.resolution, y0, y0 + (rows.stop - rows.start) * spec.resolution)
+    res = spec.resolution
+    return (x0, x0 + (cols.stop - cols.start) * res, y0, y0 + (rows.stop - rows.start) * res)
 
 
 def _view(known: np.ndarray, margin: int = 20) -> tuple[slice, slice]:
@@ -56,7 +62,7 @@ def render_panels(agent, truth, title: str = ""):
               ("belief P(occupied)", belief, "viridis", (0, 1)),
               ("uncertainty (member variance)" if uncertainty is not None else "no ensemble",
                uncertainty if uncertainty is not None else np.zeros_like(belief), "magma", None)]
-    for ax, (name, image, cmap, limits) in zip(axes, panels):
+    for ax, (name, image, cmap, limits) in zip(axes, panels, strict=True):
         kwargs = {"vmin": limits[0], "vmax": limits[1]} if limits else {}
         ax.imshow(image, origin="lower", extent=ext, cmap=cmap, interpolation="nearest", **kwargs)
         ax.plot(true[:, 0], true[:, 1], "-", color="#1f77b4", lw=1.2, label="true")
@@ -83,7 +89,8 @@ def render_panels(agent, truth, title: str = ""):
 def episode_figure(agent, truth, path: str) -> str:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig = render_panels(agent, truth, f"{truth.episode.scene} episode {truth.episode.episode_id}, {truth.steps} steps")
+    episode = truth.episode
+    fig = render_panels(agent, truth, f"{episode.scene} episode {episode.episode_id}, {truth.steps} steps")
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return str(path)
@@ -119,4 +126,111 @@ class VideoRecorder:
         return str(self.path)
 
 
-__all__ = ["VideoRecorder", "episode_figure", "render_panels"]
+# ----------------------------------------------------------------------------------------------
+# Scenes
+# ----------------------------------------------------------------------------------------------
+def start_pose(scene, resolution: float = 0.05, radius: float = 0.18) -> np.ndarray:
+    """The pose a scene figure looks from: navigable, a quarter of the way along the largest room's long
+    axis, facing its centre; for imported plans without rooms, the most open navigable cell facing
+    the longest free view."""
+    from upen_pipeline.sim.geodesic import navigable_components, navigable_mask
+
+    gt, spec = scene.ground_truth(scene.grid_spec(resolution))
+    labels, n = navigable_components(navigable_mask(gt, resolution, radius))
+    if n == 0:
+        raise ValueError(f"scene '{scene.name}' has no navigable cell for a robot of radius {radius} m")
+    largest = labels == np.argmax(np.bincount(labels.ravel())[1:]) + 1
+    rooms = [r for r in scene.metadata.get("rooms", []) if r.get("kind") == "room"]
+    if rooms:
+        x0, y0, x1, y1 = max((r["interior"] for r in rooms), key=lambda b: (b[2] - b[0]) * (b[3] - b[1]))
+        return _room_view((x0, y0, x1, y1), largest, spec)
+    from scipy import ndimage
+
+    clearance = ndimage.distance_transform_edt(gt == FREE)
+    clearance[~largest] = -1
+    r, c = np.unravel_index(np.argmax(clearance), clearance.shape)
+    p = spec.cell_to_world(np.array([r, c]))
+    yaws = np.linspace(-np.pi, np.pi, 36, endpoint=False)
+    return np.array([p[0], p[1], max(yaws, key=lambda a: _free_run(gt, spec, p, a))])
+
+
+def _room_view(interior, navigable: np.ndarray, spec: GridSpec) -> np.ndarray:
+    """The navigable cell nearest a quarter along the room's long axis, facing the room centre."""
+    x0, y0, x1, y1 = interior
+    xs, ys = spec.cell_centers()
+    px, py = np.meshgrid(xs, ys)
+    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+    along_x = (x1 - x0) >= (y1 - y0)
+    target = np.array([x0 + 0.25 * (x1 - x0), centre[1]] if along_x else [centre[0], y0 + 0.25 * (y1 - y0)])
+    inside = (px >= x0) & (px <= x1) & (py >= y0) & (py <= y1)
+    candidates = navigable & inside if (navigable & inside).any() else navigable
+    d2 = (px - target[0]) ** 2 + (py - target[1]) ** 2
+    d2[~candidates] = np.inf
+    r, c = np.unravel_index(np.argmin(d2), d2.shape)
+    p = spec.cell_to_world(np.array([r, c]))
+    to_centre = centre - p
+    facing_axis = 0.0 if along_x else np.pi / 2
+    yaw = np.arctan2(to_centre[1], to_centre[0]) if np.hypot(*to_centre) > 0.3 else facing_axis
+    return np.array([p[0], p[1], yaw])
+
+
+def _free_run(gt: np.ndarray, spec: GridSpec, p: np.ndarray, yaw: float, step: float = 0.05,
+              limit: float = 10.0) -> float:
+    s = np.arange(0.0, limit, step)
+    rc = spec.world_to_cell(p + s[:, None] * np.array([np.cos(yaw), np.sin(yaw)]))
+    ok = spec.contains(rc)
+    blocked = ~ok
+    blocked[ok] = gt[rc[ok, 0], rc[ok, 1]] != FREE
+    return float(s[np.argmax(blocked)] if blocked.any() else limit)
+
+
+def scene_figure(scene, cfg: Config, pose, depth: np.ndarray, K: np.ndarray):
+    """GT map with low objects outlined, the camera frustum and where the middle depth row hits; and
+    the depth image rendered at `pose` with intrinsics `K`. The caller saves the figure."""
+    gt, spec = scene.ground_truth(
+        scene.grid_spec(cfg.scene.gt_resolution), cfg.mapping.obstacle_height, cfg.mapping.ceiling_cut
+    )
+    fig, (ax_map, ax_depth) = plt.subplots(1, 2, figsize=(13, 6))
+    (x0, y0), (w, h) = spec.origin_xy, spec.extent_xy
+    ax_map.imshow(gt, origin="lower", cmap=CLASS_COLOURS, vmin=0, vmax=2, extent=[x0, x0 + w, y0, y0 + h],
+                  interpolation="nearest")
+    for kind, box in zip(scene.kinds, scene.boxes, strict=True):  # below the obstacle height: free in the GT
+        if kind == "low":
+            ax_map.add_patch(plt.Rectangle((box[0], box[1]), box[3] - box[0], box[4] - box[1], fill=False,
+                                           ec="tab:orange", lw=0.8))
+    _draw_frustum(ax_map, cfg, pose, depth, K)
+    ax_map.set_xlim(x0, x0 + w)
+    ax_map.set_ylim(y0, y0 + h)
+    ax_map.set_aspect("equal")
+    ax_map.legend(loc="upper right", fontsize=8)
+    free_m2 = float((gt == FREE).sum() * spec.cell_area)
+    ax_map.set_title(f"{scene.name}: {scene.num_rooms} rooms, {free_m2:.0f} m² free, pose ({pose[0]:.2f}, "
+                     f"{pose[1]:.2f}, {np.rad2deg(pose[2]):.0f}°)")
+    im = ax_depth.imshow(np.where(depth > 0, depth, np.nan), cmap="viridis")
+    fig.colorbar(im, ax=ax_depth, label="z-depth (m)")
+    ax_depth.set_title(f"depth {depth.shape[1]}x{depth.shape[0]}, HFOV {cfg.sensor.hfov_deg:.0f}°")
+    fig.tight_layout()
+    return fig
+
+
+def _draw_frustum(ax, cfg: Config, pose, depth: np.ndarray, K: np.ndarray) -> None:
+    """The HFOV wedge out to the sensor range, the projection range arc and the middle row's hits."""
+    half = np.deg2rad(cfg.sensor.hfov_deg) / 2
+    for side in (-half, half):
+        a = pose[2] + side
+        ax.plot([pose[0], pose[0] + cfg.sensor.max_depth * np.cos(a)],
+                [pose[1], pose[1] + cfg.sensor.max_depth * np.sin(a)], "b-", lw=1)
+    arc = pose[2] + np.linspace(-half, half, 50)
+    reach = cfg.mapping.proj_max_depth
+    ax.plot(pose[0] + reach * np.cos(arc), pose[1] + reach * np.sin(arc), "b--", lw=1)
+    v = depth.shape[0] // 2
+    row = depth[v]
+    u = np.arange(depth.shape[1]) + 0.5
+    cam = np.stack([(u - K[0, 2]) / K[0, 0] * row, np.full_like(row, (v + 0.5 - K[1, 2]) / K[1, 1]) * row,
+                    row, np.ones_like(row)])
+    hits = (world_from_camera(pose, cfg.sensor.camera_height) @ cam)[:2, row > 0]
+    ax.plot(hits[0], hits[1], ".", color="tab:red", ms=2, label="depth, middle row")
+    ax.plot(*pose[:2], "o", color="tab:blue")
+
+
+__all__ = ["VideoRecorder", "episode_figure", "render_panels", "scene_figure", "start_pose"]

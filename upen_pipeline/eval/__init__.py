@@ -1,4 +1,4 @@
-"""Evaluation: metrics (DESIGN.md section 4), the episode runner, backends and reports.
+"""Evaluation: metrics (docs/architecture.md), the episode runner, backends and reports.
 
 Import the submodules directly (`from upen_pipeline.eval.metrics import map_iou`).
 """

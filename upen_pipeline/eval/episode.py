@@ -12,15 +12,16 @@ import time
 import numpy as np
 from scipy import ndimage
 
+from upen_pipeline.actions import Action
 from upen_pipeline.agent import Agent
 from upen_pipeline.config import Config
 from upen_pipeline.eval import metrics
+from upen_pipeline.eval.uncertainty import uncertainty_quality
 from upen_pipeline.geometry import between
+from upen_pipeline.map_classes import FREE
+from upen_pipeline.mapping.grid import resample_to
 from upen_pipeline.sim.env import GroundTruth, UpenEnv
 from upen_pipeline.sim.episodes import Episode
-from upen_pipeline.sim.robot import Action
-
-FREE = 2
 
 
 def reachable_free(truth: GroundTruth) -> np.ndarray:
@@ -37,7 +38,7 @@ def reachable_free(truth: GroundTruth) -> np.ndarray:
 
 def map_snapshot(agent: Agent, truth: GroundTruth, reference: np.ndarray) -> dict:
     cell = truth.spec.cell_area
-    belief = metrics.resample_to(agent.belief_classes(), agent.spec, truth.spec, truth.start_pose)
+    belief = resample_to(agent.belief_classes(), agent.spec, truth.spec, truth.start_pose)
     observed = agent.mapper.observed.observed
     iou = metrics.map_iou(belief, truth.gt_map)
     out = {
@@ -48,8 +49,10 @@ def map_snapshot(agent: Agent, truth: GroundTruth, reference: np.ndarray) -> dic
         "coverage_m2": metrics.coverage(observed, agent.spec.cell_area),
         "coverage_percent": metrics.coverage_percent(observed, reference, agent.spec.cell_area, cell),
     }
+    if agent.mapper.maps is not None and agent.mapper.maps.members > 1:
+        out.update(uncertainty_quality(agent.mapper, truth))  # on the maps the planner reads
     if agent.mapper.maps is not None:  # what prediction adds: the same map without its predicted cells
-        seen = metrics.resample_to(agent.mapper.observed.classes(), agent.spec, truth.spec, truth.start_pose)
+        seen = resample_to(agent.mapper.observed.classes(), agent.spec, truth.spec, truth.start_pose)
         out["map_accuracy_observed_m2"] = metrics.map_accuracy(seen, truth.gt_map, cell)
         out["iou_mean_observed"] = 100 * metrics.map_iou(seen, truth.gt_map).mean
     return out
@@ -114,6 +117,7 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
         "final_heading_error_deg": metrics.heading_error_deg(estimated[-1, 2], true[-1, 2]),
         "plans": agent.plans_made,
         "plan_failures": agent.plan_failures,
+        **agent.navigator.stats(),  # which mode decided each replan; the policies' own counters
         "wall_time_s": time.perf_counter() - started,
         "ms_per_step": 1e3 * (time.perf_counter() - started) / max(truth.steps, 1),
         "snapshots": {str(k): v for k, v in sorted(snapshots.items())},

@@ -1,7 +1,8 @@
-"""Evaluation metrics with the definitions of DESIGN.md section 4 (deliberately not the authors' code).
+"""Evaluation metrics as docs/architecture.md ("Metrics") defines them (deliberately not the authors' code).
 
 Class labels: 0 unknown, 1 occupied, 2 free. Map metrics compare label grids of the same GridSpec;
-use `resample_to` first when the agent's map and the ground-truth grid differ in frame or cells.
+use `upen_pipeline.mapping.grid.resample_to` first when the agent's map and the ground-truth grid differ
+in frame or cells.
 """
 
 from __future__ import annotations
@@ -10,9 +11,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from upen_pipeline.geometry import GridSpec, wrap_angle
-
-UNKNOWN, OCCUPIED, FREE = 0, 1, 2
+from upen_pipeline.geometry import wrap_angle
+from upen_pipeline.map_classes import FREE, OCCUPIED, UNKNOWN
 
 
 def _labels(array, name: str) -> np.ndarray:
@@ -99,29 +99,6 @@ def map_iou(pred_classes, gt_classes, region=None) -> MapIoU:
         ious.append(np.count_nonzero(p & g) / union if union else float("nan"))
     defined = [v for v in ious if not np.isnan(v)]
     return MapIoU(ious[0], ious[1], float(np.mean(defined)) if defined else float("nan"))
-
-
-def resample_to(
-    pred_classes, pred_spec: GridSpec, gt_spec: GridSpec, pred_frame_pose=(0.0, 0.0, 0.0), fill: int = UNKNOWN
-) -> np.ndarray:
-    """Labels of `pred_classes` (on `pred_spec`) looked up at every `gt_spec` cell centre (nearest).
-
-    `pred_frame_pose` is the pose of the prediction map's frame in the GT frame (identity when both
-    grids share the world frame). GT cells outside the prediction grid get `fill`.
-    """
-    pred = _labels(pred_classes, "pred_classes")
-    if pred.shape != pred_spec.shape:
-        raise ValueError(f"pred_classes shape {pred.shape} does not match pred_spec {pred_spec.shape}")
-    x, y, yaw = (float(v) for v in np.asarray(pred_frame_pose, dtype=float).reshape(3))
-    xs, ys = gt_spec.cell_centers()
-    dx, dy = xs[None, :] - x, ys[:, None] - y
-    c, s = np.cos(yaw), np.sin(yaw)
-    local = np.stack(np.broadcast_arrays(c * dx + s * dy, -s * dx + c * dy), axis=-1)
-    rc = pred_spec.world_to_cell(local)
-    inside = pred_spec.contains(rc)
-    out = np.full(gt_spec.shape, fill, dtype=pred.dtype)
-    out[inside] = pred[rc[inside, 0], rc[inside, 1]]
-    return out
 
 
 # --- navigation -----------------------------------------------------------------------------------

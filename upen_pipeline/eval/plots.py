@@ -37,11 +37,13 @@ def curve_band(results: Sequence[dict], key: str) -> dict:
         v = np.asarray(by_step[s])
         mean.append(v.mean())
         n.append(len(v))
-        half.append(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else np.nan)
+        spread = stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else np.nan
+        half.append(spread)
     return {"step": steps, "mean": np.asarray(mean), "ci95": np.asarray(half), "n": np.asarray(n, dtype=int)}
 
 
-def plot_curves(groups: Mapping[str, Sequence[dict]], key: str, path: str | Path, title: str = "") -> Path | None:
+def plot_curves(groups: Mapping[str, Sequence[dict]], key: str, path: str | Path,
+                title: str = "") -> Path | None:
     """One line (mean) and band (95% CI) per group of episode results; None when no group has a curve."""
     if key not in CURVE_LABELS:
         raise ValueError(f"curve metric '{key}' is not one of {', '.join(CURVE_LABELS)}")

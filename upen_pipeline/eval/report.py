@@ -1,6 +1,6 @@
 """Paper-style tables (mean ± 95% CI) from stored runs, as markdown and JSON.
 
-A run is a directory written by `python -m upen_pipeline.run` (config.yaml, episodes.jsonl and, once
+A run is a directory written by `upen-run` / `eval.run_dir.run_config` (config.yaml, episodes.jsonl and, once
 finished, summary.json with the exact command). Tables are rebuilt from those files alone, so a run
 that was killed half-way still reports what it finished:
 
@@ -8,8 +8,9 @@ that was killed half-way still reports what it finished:
     table = map_quality_table(runs, snapshot=500)     # the paper's Table I
     print(table.markdown())
 
-Methods are rows in the paper's order; settings (noise-free, noisy with odometry / slam poses) or
-episode sets are column groups, as the paper lays Tables I-III out.
+Methods are rows, labelled as the method registry labels them, in a given order (the suite passes the
+paper's) or else baselines first and methods that predict last; settings (noise-free, noisy with
+odometry / slam poses) or episode sets are column groups, as the paper lays Tables I-III out.
 """
 
 from __future__ import annotations
@@ -23,21 +24,13 @@ from pathlib import Path
 from upen_pipeline.config import Config, load_yaml
 from upen_pipeline.eval.runner import read_results
 from upen_pipeline.eval.summary import fmt, mean_ci
+from upen_pipeline.policies.registry import Method, get_method, method_names
 
-# Paper row order: baselines first, UPEN last (Tables I-III).
-METHOD_LABELS = {
-    "random": "Random walk",
-    "fbe": "FBE",
-    "direct": "Direct (observed map)",
-    "upen-occ": "UPEN-Occ",
-    "upen-greedy": "UPEN-Greedy",
-    "upen": "UPEN",
-}
-DEFAULT_PLANNER = "RRT"
+DEFAULT_PLANNER = Config().planner.name
 LOCAL_POLICY_NOTE = ("Every method drives with the classical local controller where the paper uses DD-PPO "
                      "(FBE + DD-PPO -> FBE, UPEN + DD-PPO -> UPEN).")
-DIRECT_NOTE = ("Direct plans to the final goal on the observed map only (unknown = free): the paper's vanilla "
-               "DD-PPO row. Success: STOP within the success radius (geodesic).")
+DIRECT_NOTE = ("Direct plans to the final goal on the observed map only (unknown = free): the paper's "
+               "vanilla DD-PPO row. Success: STOP within the success radius (geodesic).")
 
 
 @dataclass(frozen=True)
@@ -100,7 +93,10 @@ class Run:
 
     @property
     def row_label(self) -> str:
-        label = METHOD_LABELS.get(self.method, self.method)
+        """The registry's label of the method (its raw name when it is not registered), and the planner
+        when it is not the default one."""
+        method = registered_method(self.method)
+        label = (method.label if method is not None else "") or self.method
         return label if self.planner == DEFAULT_PLANNER else f"{label} ({self.planner})"
 
     def values(self, metric: Metric, snapshot: int | None = None) -> list[float]:
@@ -128,6 +124,14 @@ class Run:
         return line
 
 
+def registered_method(name: str) -> Method | None:
+    """The registry's method called `name`, or None (runs of a method that is no longer registered)."""
+    try:
+        return get_method(name)
+    except ValueError:
+        return None
+
+
 def load_run(path: str | Path) -> Run:
     """A run directory -> Run; a missing directory or config.yaml is one clear error."""
     path = Path(path)
@@ -135,7 +139,8 @@ def load_run(path: str | Path) -> Run:
         raise FileNotFoundError(f"run directory '{path}' does not exist")
     config_path = path / "config.yaml"
     if not config_path.is_file():
-        raise FileNotFoundError(f"run directory '{path}' has no config.yaml (not a run of upen_pipeline.run)")
+        raise FileNotFoundError(f"run directory '{path}' has no config.yaml (not a run directory of "
+                                "upen-run)")
     config = Config.model_validate(load_yaml(config_path)).model_dump(mode="json")
     command = ""
     summary = path / "summary.json"
@@ -179,7 +184,8 @@ class Table:
 
     def to_dict(self) -> dict:
         return {"key": self.key, "title": self.title, "columns": self.columns,
-                "rows": [{"label": r.label, "cells": {c: r.cells.get(c) for c in self.columns}} for r in self.rows],
+                "rows": [{"label": r.label, "cells": {c: r.cells.get(c) for c in self.columns}}
+                         for r in self.rows],
                 "notes": self.notes}
 
 
@@ -195,10 +201,15 @@ def _format_cell(cell, digits: int) -> str:
     return str(cell)
 
 
-def _method_rank(run: Run) -> tuple:
-    order = list(METHOD_LABELS)
-    return (order.index(run.method) if run.method in order else len(order), run.planner != DEFAULT_PLANNER,
-            run.planner)
+def _method_rank(run: Run, order: Sequence[str] = ()) -> tuple:
+    """Methods named in `order` first, in that order; then the registry's, those that predict last."""
+    if run.method in order:
+        place = (0, order.index(run.method))
+    else:
+        names, method = method_names(), registered_method(run.method)
+        place = (1, method is None, method is not None and method.predictor,
+                 names.index(run.method) if run.method in names else 0, run.method)
+    return (*place, run.planner != DEFAULT_PLANNER, run.planner)
 
 
 def _setting_rank(setting: str) -> tuple:
@@ -214,8 +225,10 @@ def grouped_table(
     group_of,
     group_rank=lambda g: g,
     snapshot: int | None = None,
+    order: Sequence[str] = (),
 ) -> Table:
-    """Methods as rows, `group_of(run)` as column groups, one column per metric and group."""
+    """Methods as rows (`order` first, see `_method_rank`), `group_of(run)` as column groups, one column
+    per metric and group."""
     groups = sorted({group_of(r) for r in runs}, key=group_rank)
     columns, where = [], {}
     for g in groups:
@@ -230,7 +243,7 @@ def grouped_table(
             where[(g, m.label)] = name
     table = Table(key, title, columns)
     by_row: dict[str, Row] = {}
-    for run in sorted(runs, key=_method_rank):
+    for run in sorted(runs, key=lambda r: _method_rank(r, order)):
         row = by_row.setdefault(run.row_label, Row(run.row_label, {}))
         g = group_of(run)
         for m in metrics:
@@ -241,15 +254,15 @@ def grouped_table(
                 raise ValueError(f"two runs give row '{run.row_label}', column '{column}': {run.path}")
             row.cells[column] = run.stat(m, snapshot)
     table.rows = list(by_row.values())
-    table.notes = [r.status_line() for r in sorted(runs, key=lambda r: (_method_rank(r), str(r.path)))]
+    table.notes = [r.status_line() for r in sorted(runs, key=lambda r: (_method_rank(r, order), str(r.path)))]
     return table
 
 
 OBSERVED_ACCURACY_NOTE = ("Obs Acc (m²): the same map accuracy for the observed-only map (no prediction), so "
                           "Map Acc - Obs Acc is the correct area the predictor adds.")
-ATE_NOTE = ("ATE (m): RMS translation error over the whole episode of the poses the agent mapped and acted with "
-            "at each step; ATE final: of the whole trajectory as the pose graph estimates it at the end (the "
-            "usual SLAM figure; equal to ATE for odometry).")
+ATE_NOTE = ("ATE (m): RMS translation error over the whole episode of the poses the agent mapped and acted "
+            "with at each step; ATE final: of the whole trajectory as the pose graph estimates it at the end "
+            "(the usual SLAM figure; equal to ATE for odometry).")
 MAP_METRICS = (
     Metric("Map Acc (m²)", "map_accuracy_m2", snapshot=True),
     Metric("IoU (%)", "iou_mean", snapshot=True),
@@ -272,23 +285,24 @@ def _explore(runs: Sequence[Run]) -> list[Run]:
     return [r for r in runs if r.task == "explore"]
 
 
-def map_quality_table(runs: Sequence[Run], snapshot: int = 500) -> Table:
+def map_quality_table(runs: Sequence[Run], snapshot: int = 500, order: Sequence[str] = ()) -> Table:
     """Table I: map accuracy and IoU at step `snapshot` (ATE beside the noisy settings)."""
     runs = _explore(runs)
     table = grouped_table("I", f"Table I: exploration, map quality at T = {snapshot}", runs, MAP_METRICS,
-                          lambda r: r.setting, _setting_rank, snapshot)
+                          lambda r: r.setting, _setting_rank, snapshot, order)
     table.notes[:0] = [LOCAL_POLICY_NOTE, OBSERVED_ACCURACY_NOTE, ATE_NOTE]
     return table
 
 
-def coverage_table(runs: Sequence[Run], snapshot: int = 1000) -> Table:
+def coverage_table(runs: Sequence[Run], snapshot: int = 1000, order: Sequence[str] = ()) -> Table:
     """Table II: covered area (m² and % of the navigable-and-visible area) at step `snapshot`."""
     runs = _explore(runs)
-    return grouped_table("II", f"Table II: exploration, area coverage at T = {snapshot}", runs, COVERAGE_METRICS,
-                         lambda r: r.setting, _setting_rank, snapshot)
+    return grouped_table("II", f"Table II: exploration, area coverage at T = {snapshot}", runs,
+                         COVERAGE_METRICS, lambda r: r.setting, _setting_rank, snapshot, order)
 
 
-def pointnav_table(runs: Sequence[Run], key: str = "III", title: str = "") -> Table:
+def pointnav_table(runs: Sequence[Run], key: str = "III", title: str = "",
+                   order: Sequence[str] = ()) -> Table:
     """Table III: point-goal success and SPL per episode set (and setting)."""
     runs = [r for r in runs if r.task == "pointnav"]
 
@@ -300,7 +314,7 @@ def pointnav_table(runs: Sequence[Run], key: str = "III", title: str = "") -> Ta
 
     steps = sorted({r.config["eval"]["steps"] for r in runs})
     title = title or f"Table III: point-goal navigation (T = {'/'.join(map(str, steps)) or '-'})"
-    table = grouped_table(key, title, runs, POINTNAV_METRICS, group, rank)
+    table = grouped_table(key, title, runs, POINTNAV_METRICS, group, rank, order=order)
     table.notes[:0] = [LOCAL_POLICY_NOTE, DIRECT_NOTE]
     return table
 
@@ -308,10 +322,12 @@ def pointnav_table(runs: Sequence[Run], key: str = "III", title: str = "") -> Ta
 def episode_stats_table(stats: dict[str, dict]) -> Table:
     """Table IV: episode statistics per episode set (`sim.episodes.table_iv_stats` of each)."""
     columns = ["Episodes", "Scenes", "Avg GD (m)", "Avg GEDR", "Min GEDR"]
-    table = Table("IV", "Table IV: point-goal episode statistics (geodesic distance, geodesic / Euclidean)", columns)
+    title = "Table IV: point-goal episode statistics (geodesic distance, geodesic / Euclidean)"
+    table = Table("IV", title, columns)
     for name, s in stats.items():
-        table.rows.append(Row(name, {"Episodes": s["count"], "Scenes": s["scenes"], "Avg GD (m)": s["avg_geodesic"],
-                                     "Avg GEDR": s["avg_gedr"], "Min GEDR": s["min_gedr"]}))
+        table.rows.append(Row(name, {"Episodes": s["count"], "Scenes": s["scenes"],
+                                     "Avg GD (m)": s["avg_geodesic"], "Avg GEDR": s["avg_gedr"],
+                                     "Min GEDR": s["min_gedr"]}))
         if s.get("difficulty"):
             table.notes.append(f"{name}: difficulty counts {s['difficulty']}")
     return table
@@ -332,7 +348,8 @@ def comparison_tables(runs: Sequence[Run]) -> list[Table]:
         else:
             metrics += [(m.label, m, None) for m in POINTNAV_METRICS[:2]]
             metrics.append(("SoftSPL (%)", Metric("SoftSPL (%)", "soft_spl", 100.0), None))
-        metrics += [("ATE (m)", Metric("ATE (m)", "ate"), None), ("ms/step", Metric("ms/step", "ms_per_step"), None)]
+        metrics += [("ATE (m)", Metric("ATE (m)", "ate"), None),
+                    ("ms/step", Metric("ms/step", "ms_per_step"), None)]
         columns = ["Method", "Planner", "Setting", "Set", "Episodes"] + [name for name, _, _ in metrics]
         table = Table(f"compare-{task}", f"Runs compared: {task}", columns)
         for r in chosen:
@@ -348,18 +365,19 @@ def comparison_tables(runs: Sequence[Run]) -> list[Table]:
 # ----------------------------------------------------------------------------------------------
 # Provenance and files
 # ----------------------------------------------------------------------------------------------
-def _flatten(tree: dict, prefix: str = "") -> dict:
+def flatten_config(tree: dict, prefix: str = "") -> dict:
+    """A nested settings tree as {dotted key: value}."""
     out = {}
     for k, v in tree.items():
         name = f"{prefix}{k}"
-        out.update(_flatten(v, name + ".") if isinstance(v, dict) else {name: v})
+        out.update(flatten_config(v, name + ".") if isinstance(v, dict) else {name: v})
     return out
 
 
 def config_changes(config: dict) -> dict:
     """Dotted keys of `config` that differ from the built-in defaults (what makes this run this run)."""
-    default = _flatten(Config().model_dump(mode="json"))
-    return {k: v for k, v in _flatten(config).items() if default.get(k) != v}
+    default = flatten_config(Config().model_dump(mode="json"))
+    return {k: v for k, v in flatten_config(config).items() if default.get(k) != v}
 
 
 def provenance(runs: Sequence[Run]) -> list[dict]:
@@ -374,7 +392,8 @@ def provenance_markdown(runs: Sequence[Run]) -> str:
         changed = ", ".join(f"{k}={v}" for k, v in config_changes(r.config).items() if k != "eval.out")
         lines.append(f"- `{r.path}` — {len(r.ok)}/{len(r.results)} episodes ok")
         lines.append(f"  - command: `{r.command or '(not recorded: run unfinished)'}`")
-        lines.append(f"  - config: `{r.path / 'config.yaml'}` (differs from defaults in: {changed or 'nothing'})")
+        lines.append(f"  - config: `{r.path / 'config.yaml'}` "
+                     f"(differs from defaults in: {changed or 'nothing'})")
         for e in r.errors[:3]:
             lines.append(f"  - error: {e}")
         if len(r.errors) > 3:
@@ -382,10 +401,11 @@ def provenance_markdown(runs: Sequence[Run]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(path: str | Path, title: str, tables: Sequence[Table], runs: Sequence[Run], command: str = "",
-                 extra: dict | None = None, figures: Sequence[str | Path] = (),
+def write_report(path: str | Path, title: str, tables: Sequence[Table], runs: Sequence[Run],
+                 command: str = "", extra: dict | None = None, figures: Sequence[str | Path] = (),
                  notes: Sequence[str] = ()) -> tuple[Path, Path]:
-    """Write PATH.md and PATH.json (tables, figures, notes such as runs not run, each run's command + config)."""
+    """Write PATH.md and PATH.json (tables, figures, notes such as runs not run, each run's command and
+    config)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     md = [f"# {title}", ""]
@@ -405,7 +425,8 @@ def write_report(path: str | Path, title: str, tables: Sequence[Table], runs: Se
     md_path, json_path = path.with_suffix(".md"), path.with_suffix(".json")
     md_path.write_text("\n".join(md))
     data = {"title": title, "command": command, "tables": [t.to_dict() for t in tables],
-            "figures": [str(f) for f in figures], "notes": list(notes), "runs": provenance(runs), **(extra or {})}
+            "figures": [str(f) for f in figures], "notes": list(notes), "runs": provenance(runs),
+            **(extra or {})}
     json_path.write_text(json.dumps(json_safe(data), indent=2, allow_nan=False))
     return md_path, json_path
 

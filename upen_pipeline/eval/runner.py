@@ -135,7 +135,8 @@ def _run_ray(fn, config, todo, workers, address, record) -> None:
     try:
         import ray
     except ImportError:
-        raise RuntimeError("backend 'ray' needs the distributed extra: pip install -e '.[distributed]'") from None
+        raise RuntimeError("backend 'ray' needs the distributed extra: "
+                           "pip install -e '.[distributed]'") from None
     started_here = not ray.is_initialized()
     if started_here:
         kwargs = {"address": address} if address else {"num_cpus": workers or os.cpu_count()}

@@ -52,12 +52,15 @@ def fmt(stat: dict, digits: int = 2) -> str:
     return f"{stat['mean']:.{digits}f} ± {stat['ci95']:.{digits}f}"
 
 
-def format_table(summary: dict) -> str:
+def format_summary(summary: dict) -> str:
+    """A one-row markdown table of a run summary: the task's headline metrics, mean ± 95% CI."""
     columns = POINTNAV_COLUMNS if summary["task"] == "pointnav" else EXPLORE_COLUMNS
     m = summary["metrics"]
     columns = [c for c in columns if c in m]
     head = f"| method | episodes | {' | '.join(columns)} |"
     rule = "|" + "---|" * (len(columns) + 2)
-    row = f"| {summary['method']} ({summary['planner']}, {summary['slam_mode']}) | {summary['episodes'] - summary['failed']}"
-    row += f"/{summary['episodes']} | " + " | ".join(fmt(m[c]) for c in columns) + " |"
+    ok = summary["episodes"] - summary["failed"]
+    label = f"{summary['method']} ({summary['planner']}, {summary['slam_mode']})"
+    row = f"| {label} | {ok}/{summary['episodes']} | "
+    row += " | ".join(fmt(m[c]) for c in columns) + " |"
     return f"{head}\n{rule}\n{row}"

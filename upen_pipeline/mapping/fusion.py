@@ -230,10 +230,10 @@ class EnsembleMaps:
         self.predicted = np.zeros(global_spec.shape, dtype=bool)
         self.touched = _TouchedBox()
 
-    def update(self, member_probs, pose, order: int = 1, weight: float | None = None) -> Window:
+    def update(self, member_probs, pose, order: int = 1, weight: float = 1.0) -> Window:
         """Fuse the members' egocentric predictions (N, 3, h, w) made at `pose`; returns the window.
 
-        `weight` overrides `prediction_weight` (re-anchoring replays one prediction for several)."""
+        `weight`: how many predictions this one stands for (re-anchoring replays one for several)."""
         member_probs = _check_probs(member_probs, "member_probs")
         if member_probs.ndim != 4 or member_probs.shape[0] != self.members:
             raise ValueError(
@@ -249,7 +249,7 @@ class EnsembleMaps:
         if valid.any():
             window = self.logodds[:, :, rows, cols]  # a view: fused in place
             # Cells outside the footprint get 0 evidence; renormalising normalised log-odds is a no-op.
-            w = self.config.prediction_weight if weight is None else weight
+            w = self.config.prediction_weight * weight
             window[:, 1:] += np.float32(w) * resampled.reshape(n, 2, *valid.shape)
             window -= window.max(axis=1, keepdims=True)
             np.clip(window, -self.config.prediction_clamp, 0.0, out=window)

@@ -16,8 +16,10 @@ from functools import lru_cache
 import numpy as np
 
 from upen_pipeline.geometry import GridSpec
+from upen_pipeline.map_classes import UNKNOWN
 
-__all__ = ["GridSpec", "crop", "ego_spec", "footprint_window", "paste_window", "sample", "window_spec"]
+__all__ = ["GridSpec", "crop", "ego_spec", "footprint_window", "paste_window", "resample_to", "sample",
+           "window_spec"]
 
 
 @lru_cache(maxsize=16)
@@ -193,3 +195,29 @@ def paste_window(patch, pose, global_spec: GridSpec, order: int = 1):
         flat = patch.reshape(channels, h * w).astype(dtype, copy=False)
         resampled[:, valid] = sample(flat, (h, w), ego_rows[valid], ego_cols[valid], order, None)
     return rows_sl, cols_sl, resampled, valid
+
+
+def resample_to(
+    pred_classes, pred_spec: GridSpec, gt_spec: GridSpec, pred_frame_pose=(0.0, 0.0, 0.0), fill: int = UNKNOWN
+) -> np.ndarray:
+    """Labels of `pred_classes` (on `pred_spec`) looked up at every `gt_spec` cell centre (nearest).
+
+    `pred_frame_pose` is the pose of the prediction map's frame in the GT frame (identity when both
+    grids share the world frame). GT cells outside the prediction grid get `fill`.
+    """
+    pred = np.asarray(pred_classes)
+    if pred.ndim != 2 or not (np.issubdtype(pred.dtype, np.integer) or pred.dtype == bool):
+        raise ValueError(f"pred_classes must be a 2-D integer label grid (H, W), got shape {pred.shape}, "
+                         f"dtype {pred.dtype}")
+    if pred.shape != pred_spec.shape:
+        raise ValueError(f"pred_classes shape {pred.shape} does not match pred_spec {pred_spec.shape}")
+    x, y, yaw = _as_pose(pred_frame_pose)
+    xs, ys = gt_spec.cell_centers()
+    dx, dy = xs[None, :] - x, ys[:, None] - y
+    c, s = np.cos(yaw), np.sin(yaw)
+    local = np.stack(np.broadcast_arrays(c * dx + s * dy, -s * dx + c * dy), axis=-1)
+    rc = pred_spec.world_to_cell(local)
+    inside = pred_spec.contains(rc)
+    out = np.full(gt_spec.shape, fill, dtype=pred.dtype)
+    out[inside] = pred[rc[inside, 0], rc[inside, 1]]
+    return out

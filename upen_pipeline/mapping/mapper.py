@@ -15,6 +15,7 @@ from upen_pipeline.config import Config
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.mapping.anchoring import MapAnchors
 from upen_pipeline.mapping.fusion import EnsembleMaps, ObservedMap
+from upen_pipeline.mapping.member_average import AveragedEnsembleMaps
 from upen_pipeline.mapping.projection import DepthProjector
 from upen_pipeline.mapping.view import MapView, Window
 from upen_pipeline.map_classes import OCCUPIED
@@ -47,8 +48,8 @@ class Mapper:
         self.observed = ObservedMap(self.spec, self.config.mapping)
         self.maps = None
         if self.ensemble is not None:
-            self.maps = EnsembleMaps(self.spec, self.config.predictor, members=self.ensemble.members,
-                                     observed=self.observed)
+            maps = AveragedEnsembleMaps if self.config.predictor.fusion == "average" else EnsembleMaps
+            self.maps = maps(self.spec, self.config.predictor, members=self.ensemble.members, observed=self.observed)
         self.occupied = np.zeros(self.spec.shape, dtype=bool)
 
     # -- writing -------------------------------------------------------------------------------
@@ -85,10 +86,9 @@ class Mapper:
         self._new_maps()
         fuse_prediction = None
         if self.maps is not None:
-            weight = self.config.predictor.prediction_weight
 
             def fuse_prediction(probs, pose, stands_for):
-                self.maps.update(probs, pose, weight=weight * stands_for)
+                self.maps.update(probs, pose, weight=stands_for)
 
         self.anchors.replay(trajectory, self._fuse_frame, fuse_prediction)
 

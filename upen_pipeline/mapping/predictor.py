@@ -306,7 +306,7 @@ class Ensemble:
     probabilities (numpy in, numpy out; torch in, torch out).
 
     channels_last is off by default: interleaved timings of this grouped net on 2 threads showed no
-    consistent gain at batch 1 (the pipeline's case), unlike the dense UNet in library_notes D.
+    consistent gain at batch 1 (the pipeline's case): the grouped convolutions gain nothing from it.
     """
 
     def __init__(self, model: GroupedUNet, threads: int = 2, channels_last: bool = False):

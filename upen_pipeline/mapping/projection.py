@@ -31,9 +31,8 @@ import open3d as o3d
 from upen_pipeline.camera import intrinsics, robot_from_camera
 from upen_pipeline.config import MappingConfig, SensorConfig
 from upen_pipeline.geometry import GridSpec
+from upen_pipeline.map_classes import UNKNOWN
 from upen_pipeline.mapping.grid import ego_spec
-
-UNKNOWN, OCCUPIED, FREE = 0, 1, 2
 
 
 @dataclass(frozen=True)

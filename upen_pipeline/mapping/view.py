@@ -70,6 +70,15 @@ class MapView:
         """(h, w) uint8 labels of the observations alone (0 unknown, 1 occupied, 2 free)."""
         return self.mapper.observed.classes(self.window)
 
+    def belief_classes(self) -> np.ndarray:
+        """(h, w) uint8 labels of the fused map: observed labels where observed, else the ensemble
+        mean's most likely class."""
+        observed = self.observed_classes()
+        if not self.predicts:
+            return observed
+        predicted = self.mapper.maps.mean(self.window).argmax(axis=0).astype(np.uint8)
+        return np.where(self.unobserved, predicted, observed)
+
     def around_observed(self, pose, margin: int = 12) -> MapView:
         """A view of the observed part of the map (plus `margin` cells) and the agent."""
         return MapView(self.mapper, self.mapper.observed_window(pose, margin))

@@ -32,6 +32,11 @@ class ControllerConfig:
     robot_radius: float = 0.18
     bump_lifetime: int = 150
 
+    @classmethod
+    def for_robot(cls, robot) -> ControllerConfig:
+        """The controller of a robot with `RobotConfig` `robot` (its turn, step and radius)."""
+        return cls(turn_rad=np.deg2rad(robot.turn_deg), forward_step=robot.forward_step, robot_radius=robot.radius)
+
 
 @dataclass
 class ControlOutput:

@@ -45,8 +45,10 @@ def frontier_clusters(classes: np.ndarray, min_cells: int) -> list[np.ndarray]:
 class FrontierPolicy(Policy):
     name = "frontier"
 
-    def __init__(self, robot_radius: float = 0.18, config: FrontierConfig | None = None):
-        self.robot_radius, self.config = robot_radius, config or FrontierConfig()
+    def __init__(self, robot_radius: float = 0.18, config: FrontierConfig | None = None, on_belief: bool = False):
+        """`on_belief`: frontiers of the fused map (observed + predicted, as UPEN sees it) instead of
+        the observed map alone."""
+        self.robot_radius, self.config, self.on_belief = robot_radius, config or FrontierConfig(), on_belief
         self.blacklist: list[np.ndarray] = []
 
     def reset(self) -> None:
@@ -56,7 +58,9 @@ class FrontierPolicy(Policy):
         self.blacklist.append(np.asarray(xy, dtype=float))
 
     def plan(self, view, pose, goal, seed) -> Plan | None:
-        """Nearest reachable frontier of the observed part of the map."""
+        """Nearest reachable frontier of the known part of the map."""
+        if self.on_belief and view.predicts:
+            return self.nearest(view.belief_classes(), view.occupied, pose, view.spec)
         known = view.around_observed(pose)
         return self.nearest(known.observed_classes(), known.occupied, pose, known.spec)
 

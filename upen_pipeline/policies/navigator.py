@@ -10,6 +10,7 @@ controller cannot reach the new goal either.
 from __future__ import annotations
 
 import time
+from collections import Counter
 
 import numpy as np
 
@@ -28,10 +29,9 @@ JUST_PLANNED = 3  # steps after a plan in which being stuck means "look around",
 class Navigator:
     def __init__(self, config: Config, task: str, policy: Policy, spec):
         self.config, self.task, self.policy = config, task, policy
-        p, robot = config.policy, config.robot
+        p = config.policy
         self.replan_every = p.replan_every_explore if task == "explore" else p.replan_every_pointnav
-        self.controller = Controller(spec, ControllerConfig(
-            turn_rad=np.deg2rad(robot.turn_deg), forward_step=robot.forward_step, robot_radius=robot.radius))
+        self.controller = Controller(spec, ControllerConfig.for_robot(config.robot))
         self.reset()
 
     def reset(self, goal=None) -> None:
@@ -41,6 +41,7 @@ class Navigator:
         self.plan: Plan | None = None
         self.since_plan, self.plans_made, self.plan_failures = 0, 0, 0
         self.plan_ms: list[float] = []  # every planning call, the ones stuck control triggers included
+        self.plan_modes: Counter = Counter()  # which mode (plan reason) decided each replan
 
     def act(self, mapper: Mapper, pose: np.ndarray, timer) -> Action:
         t = time.perf_counter()
@@ -55,6 +56,10 @@ class Navigator:
         self.since_plan += 1
         return action
 
+    def stats(self) -> dict:
+        """What decided this episode's plans: replans per mode, and the policies' own counters."""
+        return {"plan_modes": dict(sorted(self.plan_modes.items())), **self.policy.stats()}
+
     @staticmethod
     def _near(xy, pose, distance: float) -> bool:
         return bool(np.hypot(*(xy - pose[:2])) < distance)
@@ -66,6 +71,7 @@ class Navigator:
         self.plans_made += 1
         self.plan = self.plan_with(self.policy, mapper, pose)
         self.since_plan = 0
+        self.plan_modes[self.plan.reason if self.plan is not None else "no plan"] += 1
         if self.plan is None:
             self.plan_failures += 1
 
@@ -113,5 +119,6 @@ class Navigator:
             if plan is not None:
                 plan.source = escape
                 self.plan = plan
+                self.plan_modes[f"escape: {plan.reason}"] += 1
                 out = self.controller.act(mapper.occupied, pose, self.plan.stg, bounds)
         return Action.TURN_LEFT if out.action == Action.STOP else out.action

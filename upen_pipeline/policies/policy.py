@@ -27,6 +27,10 @@ class Policy:
     def reset(self) -> None:
         """Forget what the last episode taught (blacklists, counters)."""
 
+    def stats(self) -> dict:
+        """Counters worth reporting per episode (e.g. how often a term of the objective decided)."""
+        return {}
+
 
 class Chain(Policy):
     """Policies tried in order: the first plan wins. `escape` (optional) is tried when the controller
@@ -46,6 +50,15 @@ class Chain(Policy):
                 return plan
         return None
 
+    def _members(self) -> list[Policy]:
+        return list({id(p): p for p in [*self.policies, self.escape] if p is not None}.values())
+
     def reset(self) -> None:
-        for policy in {id(p): p for p in [*self.policies, self.escape] if p is not None}.values():
+        for policy in self._members():
             policy.reset()
+
+    def stats(self) -> dict:
+        out: dict = {}
+        for policy in self._members():
+            out.update(policy.stats())
+        return out

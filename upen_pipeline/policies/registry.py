@@ -33,7 +33,7 @@ class Method:
     name: str
     build: Mapping[str, PolicyFactory]
     predictor: bool = False
-    params: Mapping[str, float] = field(default_factory=dict)
+    params: Mapping[str, object] = field(default_factory=dict)
     label: str = ""
     summary: str = ""
 
@@ -88,12 +88,13 @@ def make_policy(config: Config, task: str) -> Policy:
 
 
 # -- the product's methods -------------------------------------------------------------------------
-def _explore_with(first: Callable[[Config, Method], Policy] | None):
-    """An exploration chain: `first` (if any), then frontiers; frontiers are also the escape when the
+def _explore_with(first: Callable[[Config, Method], Policy] | None, frontiers_on_belief: bool = False):
+    """An exploration chain: `first` (if any), then frontiers (of the fused map when
+    `frontiers_on_belief`, else of the observed map); frontiers are also the escape when the
     controller cannot reach the goal another policy chose."""
 
     def build(config: Config, method: Method) -> Policy:
-        frontier = FrontierPolicy(config.robot.radius)
+        frontier = FrontierPolicy(config.robot.radius, on_belief=frontiers_on_belief)
         head = [first(config, method)] if first is not None else []
         return Chain([*head, frontier], escape=frontier)
 
@@ -131,8 +132,13 @@ register(Method("upen-occ", {"pointnav": _pointnav_with(_upen_pointnav)}, predic
                 params={"a1": 0.0, "a2": 0.0}, label="UPEN-Occ", summary="point-goal on occupancy alone"))
 register(Method("upen-greedy", {"pointnav": _pointnav_with(_upen_pointnav)}, predictor=True,
                 params={"a1": 0.0}, label="UPEN-Greedy", summary="point-goal without the sigma term"))
+register(Method("upen-random", {"explore": _explore_with(_upen_explore)}, predictor=True,
+                params={"scores": "random"}, label="UPEN-Random",
+                summary="UPEN's exploration candidates ranked at random: what the objective adds"))
 register(Method("fbe", {"explore": _explore_with(None)}, label="FBE",
                 summary="frontier-based exploration on the observed map"))
+register(Method("fbe-observed", {"explore": _explore_with(None)}, label="FBE (observed map)",
+                summary="frontier-based exploration on the observed map only"))
 register(Method("direct", {"pointnav": _pointnav_with(None)}, label="Direct",
                 summary="point-goal on the observed map, unknown = free"))
 register(Method("random", {"explore": _explore_with(_random)}, label="Random walk",

@@ -19,10 +19,12 @@ import numpy as np
 from planners import (
     GridPlanningSpace,
     exploration_branches,
+    information_objective,
     path_cells,
     path_length,
     paths_to_goal,
     point_at_distance,
+    risk_length_objective,
 )
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.policies.plan import Plan
@@ -43,15 +45,21 @@ class UpenParams:
     goal_bias: float = 0.2
     max_iterations: int = 2500
     time_limit: float = 0.5
+    objective: str = "length"  # "ensemble": optimising planners minimise a cost built from the maps
+    explore_far: bool = True  # nothing uncertain within a branch: paths to the most uncertain places
+    scores: str = "uncertainty"  # "random": random path scores (the upen-random ablation)
 
     @classmethod
     def from_config(cls, config, **overrides) -> UpenParams:
         """The weights and planner settings of `config`; `overrides` are a method's own (upen-occ: a1 = a2 = 0)."""
         p, policy = config.planner, config.policy
-        values = dict(a1=policy.a1, a2=policy.a2, candidates=p.candidates, planner=p.name,
-                      branch_length=policy.branch_length, stg_distance=policy.stg_distance,
-                      min_uncertainty=policy.min_uncertainty, range_m=p.step_cells * config.mapping.resolution,
-                      goal_bias=p.goal_bias, max_iterations=p.max_iterations, time_limit=p.time_limit)
+        values = {
+            "a1": policy.a1, "a2": policy.a2, "candidates": p.candidates, "planner": p.name,
+            "branch_length": policy.branch_length, "stg_distance": policy.stg_distance,
+            "min_uncertainty": policy.min_uncertainty, "range_m": p.step_cells * config.mapping.resolution,
+            "goal_bias": p.goal_bias, "max_iterations": p.max_iterations, "time_limit": p.time_limit,
+            "objective": p.objective, "explore_far": policy.explore_far,
+        }
         return cls(**{**values, **overrides})
 
 
@@ -118,6 +126,12 @@ class _UpenPolicy(Policy):
     def _space(self, view, occupancy, unknown) -> GridPlanningSpace:
         return grid_space(view, occupancy, unknown, self.robot_radius, self.occupied_threshold)
 
+    def _objective(self, build, cost_map: np.ndarray, spec: GridSpec):
+        """The factory of the OMPL objective over `cost_map`, when the ensemble drives the planner."""
+        if self.params.objective != "ensemble":
+            return None
+        return lambda si: build(si, cost_map, spec.origin_xy, spec.resolution)
+
 
 class UpenExplore(_UpenPolicy):
     """Paper Eq. 1: the goal-free branch of highest mean ensemble variance."""
@@ -134,19 +148,27 @@ class UpenExplore(_UpenPolicy):
         p = self.params
         try:
             branches = exploration_branches(space, pose[:2], k=p.candidates, max_length=p.branch_length, seed=seed,
-                                            planner=p.planner)
+                                            planner=p.planner,
+                                            objective_factory=self._objective(information_objective, variance, spec))
         except ValueError as e:
             if "does not grow a single tree" not in str(e):
                 raise
             branches = self._ring_branches(space, pose, seed)
-        scores = [mean_along(variance, b, spec) for b in branches]
+        scores = self._scores(variance, branches, spec, seed)
         if branches and max(scores) > p.min_uncertainty:
             best = int(np.argmax(scores))
             return Plan(stg=branches[best][-1], path=branches[best], candidates=branches, scores=scores,
                         reason="max mean uncertainty")
+        if not p.explore_far:
+            return None
         # The agent has seen everything within reach of a branch (its depth reaches 3 m, a branch
         # 2.5 m): look farther, with paths to the most uncertain places, scored the same way.
         return self._uncertain_places(space, variance, pose, seed, spec)
+
+    def _scores(self, variance, paths, spec: GridSpec, seed: int) -> list[float]:
+        if self.params.scores == "random":  # what the objective adds: the same candidates, ranked at random
+            return list(np.random.default_rng(seed).uniform(1e-3, 1.0, len(paths)))
+        return [mean_along(variance, b, spec) for b in paths]
 
     def _uncertain_places(self, space: GridPlanningSpace, variance, pose, seed: int, spec: GridSpec) -> Plan | None:
         p = self.params
@@ -159,7 +181,7 @@ class UpenExplore(_UpenPolicy):
                 paths.append(found[0].path)
         if not paths:
             return None
-        scores = [mean_along(variance, q, spec) for q in paths]
+        scores = self._scores(variance, paths, spec, seed)
         best = int(np.argmax(scores))
         if not scores[best] > p.min_uncertainty:
             return None  # nothing uncertain anywhere reachable: the caller falls back to frontiers
@@ -200,24 +222,39 @@ class UpenPointNav(_UpenPolicy):
 
     name = "upen point-goal"
 
+    def __init__(self, params: UpenParams, robot_radius: float, occupied_threshold: float = 0.5):
+        super().__init__(params, robot_radius, occupied_threshold)
+        self.reset()
+
     def plan(self, view, pose, goal, seed) -> Plan | None:
         if not view.predicts:
             return None
         members = view.member_probabilities()[:, 1]
-        space = self._space(view, view.blocked(members.mean(axis=0)), view.unknown)
-        return self.choose(space, members, pose, goal, seed, view.spec)
+        occupancy = view.blocked(members.mean(axis=0))
+        return self.choose(self._space(view, occupancy, view.unknown), members, pose, goal, seed, view.spec,
+                           objective_factory=self._objective(risk_length_objective, occupancy, view.spec))
 
-    def choose(self, space: GridPlanningSpace, members: np.ndarray, pose, goal, seed: int,
-               spec: GridSpec) -> Plan | None:
+    def reset(self) -> None:
+        self.replans, self.sigma_decisive = 0, 0
+
+    def stats(self) -> dict:
+        return {"ucb_replans": self.replans, "sigma_decisive": self.sigma_decisive}
+
+    def choose(self, space: GridPlanningSpace, members: np.ndarray, pose, goal, seed: int, spec: GridSpec,
+               objective_factory=None) -> Plan | None:
         """The best of the candidate paths to `goal` on `space`; `members` (N, h, w) P(occupied) on `spec`."""
         p = self.params
         paths = paths_to_goal(space, pose[:2], goal, k=p.candidates, planner=p.planner, seed=seed,
                               max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
-                              goal_bias=p.goal_bias)
+                              goal_bias=p.goal_bias, objective_factory=objective_factory)
         paths = [c.path for c in paths]
         if not paths:
             return None
-        scores, _ = ucb_scores(members, paths, spec, p)
+        scores, parts = ucb_scores(members, paths, spec, p)
         best = int(np.argmin(scores))
+        # Does the sigma term decide? The argmin of mu + a2*d alone, compared with the full score's.
+        without_sigma = int(np.argmin([mu + p.a2 * d for mu, _, d in parts]))
+        self.replans += 1
+        self.sigma_decisive += int(without_sigma != best)
         stg = point_at_distance(paths[best], p.stg_distance)
         return Plan(stg=stg, path=paths[best], candidates=paths, scores=scores, reason="ucb")

@@ -1,17 +1,22 @@
 """The embedded simulator: scenes (procedural or imported floor plans), depth rendering, and the rest.
 
+    catalog.py      scene names and splits -> scenes (procedural or floor-plan files)
+    procedural.py   the seeded generator (lattice.py, rooms.py, walls.py, furniture.py)
+    floorplans.py   ROS map / HouseExpo import
+    scene.py        the Scene type (boxes -> render mesh and GT grid)
+    geodesic.py     clearance, navigable cells, geodesic distances
+
 `DepthRenderer` is imported lazily so that code needing only scenes does not pay for importing Open3D.
 """
 
+from upen_pipeline.sim.catalog import SPLITS, load_scene, resolve_scenes
 from upen_pipeline.sim.floorplans import load_floorplan
-from upen_pipeline.sim.scene import FREE, OCCUPIED, UNKNOWN, Scene
-from upen_pipeline.sim.scenes import SPLITS, generate_scene, load_scene, navigable_mask, resolve_scenes
+from upen_pipeline.sim.geodesic import navigable_mask
+from upen_pipeline.sim.procedural import generate_scene
+from upen_pipeline.sim.scene import Scene
 
 __all__ = [
-    "FREE",
-    "OCCUPIED",
     "SPLITS",
-    "UNKNOWN",
     "DepthRenderer",
     "Scene",
     "generate_scene",

@@ -20,8 +20,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from upen_pipeline.actions import Action
 from upen_pipeline.config import Config
 from upen_pipeline.geometry import GridSpec, between
+from upen_pipeline.sim.catalog import load_scene, resolve_scenes
 from upen_pipeline.sim.episodes import (
     Episode,
     ExploreEpisode,
@@ -32,7 +34,7 @@ from upen_pipeline.sim.episodes import (
 from upen_pipeline.sim.geodesic import NavigableGrid, SceneGeometry
 from upen_pipeline.sim.noise import ActuationNoise, OdometryNoise
 from upen_pipeline.sim.renderer import DepthRenderer
-from upen_pipeline.sim.robot import Action, Robot
+from upen_pipeline.sim.robot import Robot
 from upen_pipeline.sim.scene import Scene
 
 TASKS = ("explore", "pointnav")
@@ -96,8 +98,6 @@ class UpenEnv(gym.Env):
         if scene is None:
             scene = self._scenes.get(name)
         if scene is None:
-            from upen_pipeline.sim.scenes import load_scene
-
             scene = load_scene(name, self.config.scene)
         self._geometry = SceneGeometry.from_scene(scene, self.config)
         self._renderer = DepthRenderer(scene, self.config.sensor)
@@ -109,8 +109,6 @@ class UpenEnv(gym.Env):
         elif scene_option is not None:
             name = str(scene_option)
         else:
-            from upen_pipeline.sim.scenes import resolve_scenes
-
             name = resolve_scenes(self.config.eval.scenes, count=1)[0]
         self._use_scene(name, scene_option if isinstance(scene_option, Scene) else None)
         set_name = "explore" if self.task == "explore" else self.config.eval.episode_set
@@ -138,7 +136,9 @@ class UpenEnv(gym.Env):
             self._use_scene(episode.scene, scene_option if isinstance(scene_option, Scene) else None)
             validate_episode(episode, self._geometry, "reset")
         noise = self.config.noise
-        actuation = ActuationNoise(noise.actuation_multiplier, seed=int(seeds[0])) if noise.actuation else None
+        actuation = None
+        if noise.actuation:
+            actuation = ActuationNoise(noise.actuation_multiplier, seed=int(seeds[0]))
         self._odometry = OdometryNoise(noise.noise_level, seed=int(seeds[1])) if noise.odometry else None
         self._renderer.rng = np.random.default_rng(int(seeds[2]))  # depth noise restarts with the episode
         self._robot = Robot(self._geometry.clearance, self.config.robot, actuation, pose=episode.start_pose)
@@ -164,7 +164,9 @@ class UpenEnv(gym.Env):
         except ValueError:
             raise ValueError(f"action must be one of {[a.value for a in Action]}, got {action!r}") from None
         result = self._robot.step(action)
-        reported = result.true_delta if self._odometry is None else self._odometry.corrupt(action, result.true_delta)
+        reported = result.true_delta
+        if self._odometry is not None:
+            reported = self._odometry.corrupt(action, result.true_delta)
         self._steps += 1
         self._collisions += int(result.collided)
         self._path_length += float(np.linalg.norm(result.true_delta[:2]))
@@ -172,7 +174,8 @@ class UpenEnv(gym.Env):
         terminated = action == Action.STOP
         truncated = not terminated and self._steps >= self.max_steps
         self._done = terminated or truncated
-        return self._observation(reported), self._reward(terminated), terminated, truncated, {"collided": result.collided}
+        info = {"collided": result.collided}
+        return self._observation(reported), self._reward(terminated), terminated, truncated, info
 
     def _reward(self, stopped: bool) -> float:
         """habitat's PointNav shaping (geodesic progress + slack + success on STOP); 0 for exploration."""
@@ -189,7 +192,10 @@ class UpenEnv(gym.Env):
 
     def _observation(self, odometry: np.ndarray) -> dict:
         depth = self._renderer.render(self._robot.pose)
-        obs = {"depth": depth[..., None].astype(np.float32), "odometry": np.asarray(odometry, dtype=np.float32)}
+        obs = {
+            "depth": depth[..., None].astype(np.float32),
+            "odometry": np.asarray(odometry, dtype=np.float32),
+        }
         if self.task == "pointnav":
             obs["pointgoal"] = self._pointgoal.copy()
         return obs

@@ -26,10 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
+from upen_pipeline.actions import Action
 from upen_pipeline.config import Config
 from upen_pipeline.geometry import wrap_angle
+from upen_pipeline.map_classes import OCCUPIED, UNKNOWN
+from upen_pipeline.sim.catalog import load_scene
 from upen_pipeline.sim.geodesic import SceneGeometry
-from upen_pipeline.sim.robot import Action, Robot
+from upen_pipeline.sim.robot import Robot
 
 FORMAT = "upen-episodes-v1"
 
@@ -73,7 +76,7 @@ class EpisodeSetSpec:
 EPISODE_SETS = {
     "explore": EpisodeSetSpec("explore", pointnav=False, greedy_check=False),
     "pointnav": EpisodeSetSpec("pointnav", pointnav=True, min_geodesic=1.0, max_geodesic=20.0, min_gedr=1.1),
-    # The paper's MP3D Val-Hard rules (upen_code_facts section 14).
+    # The paper's MP3D Val-Hard rules (the authors' episode generator).
     "pointnav-hard": EpisodeSetSpec(
         "pointnav-hard", True, min_geodesic=4.0, max_geodesic=13.0, min_gedr=2.5, min_island_radius=1.5,
         fixed_difficulty="hard",
@@ -150,7 +153,8 @@ def _pursuit_target(robot: Robot, field, spec, pose, offsets, goal, margins=(0.1
     so the pursuit point stays off walls and door jambs that a 10-degree heading error would hit.
     """
     reach = np.abs(offsets).max() * spec.resolution
-    if np.linalg.norm(goal - pose[:2]) <= reach and robot.is_free(_segment(pose[:2], goal, spec.resolution / 2)).all():
+    near = np.linalg.norm(goal - pose[:2]) <= reach
+    if near and robot.is_free(_segment(pose[:2], goal, spec.resolution / 2)).all():
         return goal
     cells = spec.world_to_cell(pose[:2]) + offsets
     cells = cells[spec.contains(cells)]
@@ -243,7 +247,7 @@ def generate_episodes(
     seed: int = 0,
     config: Config | None = None,
 ) -> tuple[list[Episode], dict[str, int]]:
-    """Episodes for each scene (a `Scene` or a name for `scenes.load_scene`), ids unique over the set.
+    """Episodes for each scene (a `Scene` or a name for `catalog.load_scene`), ids unique over the set.
 
     Returns the episodes and, per scene, how many were found (less than `per_scene` when the scene
     has too few valid pairs, e.g. no U-turns for pointnav-hard).
@@ -264,8 +268,6 @@ def generate_episodes(
 
 def _as_scene(scene, config: Config):
     if isinstance(scene, str):
-        from upen_pipeline.sim.scenes import load_scene  # written alongside; imported when needed
-
         return load_scene(scene, config.scene)
     return scene
 
@@ -369,18 +371,21 @@ def validate_episode(ep: Episode, geometry: SceneGeometry, where: str = "", tole
         return
     gx, gy = ep.goal_xy
     cell = nav.cell_of((gx, gy))
-    if cell is None or geometry.gt[cell] == 0:
+    if cell is None or geometry.gt[cell] == UNKNOWN:
         raise ValueError(f"{prefix}: goal ({gx:.2f}, {gy:.2f}) is off the floor of the scene")
-    if geometry.gt[cell] == 1:
+    if geometry.gt[cell] == OCCUPIED:
         raise ValueError(f"{prefix}: goal ({gx:.2f}, {gy:.2f}) is inside a wall or obstacle")
     if not nav.navigable[cell]:
-        raise ValueError(f"{prefix}: goal ({gx:.2f}, {gy:.2f}) is closer to an obstacle than the robot radius")
+        raise ValueError(
+            f"{prefix}: goal ({gx:.2f}, {gy:.2f}) is closer to an obstacle than the robot radius"
+        )
     geo = nav.geodesic_distance(ep.start_pose[:2], ep.goal_xy)
     if not math.isfinite(geo):
         raise ValueError(f"{prefix}: goal ({gx:.2f}, {gy:.2f}) is unreachable from the start")
     if abs(geo - ep.geodesic_distance) > max(0.05, tolerance * geo):
         raise ValueError(
-            f"{prefix}: stored geodesic_distance {ep.geodesic_distance:.3f} m differs from the scene's {geo:.3f} m"
+            f"{prefix}: stored geodesic_distance {ep.geodesic_distance:.3f} m differs from the scene's "
+            f"{geo:.3f} m"
         )
 
 
@@ -393,7 +398,7 @@ def load_episodes(
     """Read and (by default) validate every episode against its scene.
 
     `scenes` maps scene ids to `Scene` objects (or is a callable id -> Scene); ids it lacks are
-    loaded with `scenes.load_scene`.
+    loaded with `catalog.load_scene`.
     """
     config = config or Config()
     episodes, _ = read_episode_file(path)

@@ -16,7 +16,8 @@ from PIL import Image, UnidentifiedImageError
 
 from upen_pipeline.config import SceneConfig, load_yaml
 from upen_pipeline.geometry import GridSpec
-from upen_pipeline.sim.scene import FREE, OCCUPIED, UNKNOWN, Scene
+from upen_pipeline.map_classes import FREE, OCCUPIED, UNKNOWN
+from upen_pipeline.sim.scene import Scene
 
 _SLAB = 0.1
 _ROS_REQUIRED = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
@@ -68,6 +69,20 @@ def read_ros_map(path: str | Path) -> tuple[np.ndarray, GridSpec]:
     missing = [k for k in _ROS_REQUIRED if k not in meta]
     if missing:
         raise ValueError(f"map file '{path}': missing key '{missing[0]}'")
+    resolution, (ox, oy, yaw) = _ros_frame(path, meta)
+    negate = meta["negate"]
+    if not isinstance(negate, (bool, int)) or negate not in (0, 1):
+        raise ValueError(f"map file '{path}': 'negate' must be 0 or 1, got {negate!r}")
+    occ_th, free_th, mode = _ros_thresholds(path, meta)
+    quarter_turns = _quarter_turns(path, yaw)
+    value = _read_map_image(path, _ros_image_path(path, meta), mode)
+    grid = _classify(255.0 - value if negate else value, mode, occ_th, free_th)
+    grid = np.flipud(grid)  # image row 0 is the top; grid row 0 is the bottom (smallest y)
+    return _rotate_grid(grid, resolution, (ox, oy), quarter_turns)
+
+
+def _ros_frame(path: Path, meta: dict) -> tuple[float, tuple[float, float, float]]:
+    """The map's cell size and the pose (x, y, yaw) of its lower-left pixel."""
     resolution = _number(path, "resolution", meta["resolution"])
     if resolution <= 0:
         raise ValueError(f"map file '{path}': 'resolution' must be > 0, got {resolution}")
@@ -75,9 +90,11 @@ def read_ros_map(path: str | Path) -> tuple[np.ndarray, GridSpec]:
     if not isinstance(origin, (list, tuple)) or len(origin) != 3:
         raise ValueError(f"map file '{path}': 'origin' must be [x, y, yaw], got {origin!r}")
     ox, oy, yaw = (_number(path, "origin", v) for v in origin)
-    negate = meta["negate"]
-    if not isinstance(negate, (bool, int)) or negate not in (0, 1):
-        raise ValueError(f"map file '{path}': 'negate' must be 0 or 1, got {negate!r}")
+    return resolution, (ox, oy, yaw)
+
+
+def _ros_thresholds(path: Path, meta: dict) -> tuple[float, float, str]:
+    """(occupied_thresh, free_thresh, mode), checked."""
     occ_th = _number(path, "occupied_thresh", meta["occupied_thresh"], 0.0, 1.0)
     free_th = _number(path, "free_thresh", meta["free_thresh"], 0.0, 1.0)
     if free_th > occ_th:
@@ -85,18 +102,22 @@ def read_ros_map(path: str | Path) -> tuple[np.ndarray, GridSpec]:
     mode = meta.get("mode", "trinary")
     if mode not in _ROS_MODES:
         raise ValueError(f"map file '{path}': 'mode' must be one of {list(_ROS_MODES)}, got {mode!r}")
-    quarter_turns = _quarter_turns(path, yaw)
+    return occ_th, free_th, mode
 
+
+def _ros_image_path(path: Path, meta: dict) -> Path:
+    """The image file, relative to the YAML's folder unless absolute; it must exist."""
     image_name = meta["image"]
     if not isinstance(image_name, str) or not image_name:
         raise ValueError(f"map file '{path}': 'image' must be a file name, got {image_name!r}")
     image_path = Path(image_name) if Path(image_name).is_absolute() else path.parent / image_name
     if not image_path.is_file():
         raise FileNotFoundError(f"map file '{path}': image '{image_path}' does not exist")
-    value = _read_map_image(path, image_path, mode)
+    return image_path
 
-    if negate:
-        value = 255.0 - value
+
+def _classify(value: np.ndarray, mode: str, occ_th: float, free_th: float) -> np.ndarray:
+    """Pixel values (already negated if asked) -> the 3-class grid, image row order."""
     if mode == "raw":  # the pixel is the occupancy value itself (0..100, anything else unknown)
         p = np.where(value <= 100, value / 100.0, np.nan)
     else:
@@ -104,8 +125,7 @@ def read_ros_map(path: str | Path) -> tuple[np.ndarray, GridSpec]:
     grid = np.full(value.shape, UNKNOWN, dtype=np.uint8)
     grid[p > occ_th] = OCCUPIED
     grid[p < free_th] = FREE
-    grid = np.flipud(grid)  # image row 0 is the top; grid row 0 is the bottom (smallest y)
-    return _rotate_grid(grid, resolution, (ox, oy), quarter_turns)
+    return grid
 
 
 def _quarter_turns(path: Path, yaw: float) -> int:
@@ -113,7 +133,8 @@ def _quarter_turns(path: Path, yaw: float) -> int:
     k = round(turns)
     if abs(turns - k) > 1e-6:
         raise ValueError(
-            f"map file '{path}': origin yaw {yaw} is not a multiple of 90 degrees (scenes are axis-aligned boxes)"
+            f"map file '{path}': origin yaw {yaw} is not a multiple of 90 degrees "
+            "(scenes are axis-aligned boxes)"
         )
     return k % 4
 
@@ -248,7 +269,7 @@ def boundary_distance(spec: GridSpec, rings: list[np.ndarray], reach: float) -> 
     a, b = _edges(rings)
     xs, ys = spec.cell_centers()
     best = np.full(spec.shape, np.inf)
-    for (ax, ay), (bx, by) in zip(a, b):
+    for (ax, ay), (bx, by) in zip(a, b, strict=True):
         # Only the cells within `reach` of the segment's bounding box can be within `reach` of it.
         c0, c1 = np.searchsorted(xs, min(ax, bx) - reach), np.searchsorted(xs, max(ax, bx) + reach)
         r0, r1 = np.searchsorted(ys, min(ay, by) - reach), np.searchsorted(ys, max(ay, by) + reach)
@@ -275,7 +296,7 @@ def mask_to_rects(mask: np.ndarray) -> list[tuple[int, int, int, int]]:
     padded[:-1, 1:-1] = mask
     for r in range(padded.shape[0]):
         edges = np.flatnonzero(np.diff(padded[r]))
-        runs = set(zip(edges[0::2].tolist(), edges[1::2].tolist()))
+        runs = set(zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True))
         for run in list(open_runs):
             if run not in runs:
                 rects.append((open_runs.pop(run), r, run[0], run[1]))

@@ -18,10 +18,31 @@ from scipy.sparse.csgraph import dijkstra
 
 from upen_pipeline.config import Config
 from upen_pipeline.geometry import GridSpec
-from upen_pipeline.sim.scene import FREE, Scene
+from upen_pipeline.map_classes import FREE
+from upen_pipeline.sim.scene import Scene
 
+# Scenes are checked for this radius (m), fixed so that a robot config does not change the scene set.
+ROBOT_RADIUS = 0.18
 _FOUR = ndimage.generate_binary_structure(2, 1)
 _NEIGHBOURS8 = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
+
+
+# Navigability on the GT grid alone, the rule `NavigableGrid` applies (clearance = EDT - one cell).
+def clearance_cells(resolution: float, radius: float = ROBOT_RADIUS) -> float:
+    """EDT value (cells, centre to nearest non-free centre) a cell needs to be navigable."""
+    return (radius + resolution) / resolution
+
+
+def navigable_mask(gt: np.ndarray, resolution: float, radius: float = ROBOT_RADIUS) -> np.ndarray:
+    """Free cells with at least `radius` of clearance (one cell subtracted: a face may lie a cell beyond)."""
+    free = np.pad(gt == FREE, 1, constant_values=False)
+    edt = ndimage.distance_transform_edt(free)[1:-1, 1:-1]
+    return edt >= clearance_cells(resolution, radius)
+
+
+def navigable_components(navigable: np.ndarray) -> tuple[np.ndarray, int]:
+    """4-connected components (the stricter connectivity, as `NavigableGrid` uses)."""
+    return ndimage.label(navigable, structure=_FOUR)
 
 
 class ClearanceField:
@@ -119,7 +140,9 @@ class NavigableGrid:
         cand = self.navigable if mask is None else (self.navigable & mask)
         flat = np.flatnonzero(cand)
         if len(flat) == 0:
-            raise ValueError("no navigable cell to sample from (is the robot radius larger than every free space?)")
+            raise ValueError(
+                "no navigable cell to sample from (is the robot radius larger than every free space?)"
+            )
         r, c = np.unravel_index(flat[rng.integers(len(flat))], self.spec.shape)
         return self.spec.cell_to_world(np.array([r, c]))
 
@@ -174,7 +197,8 @@ class NavigableGrid:
                 cols.append(other[both])
                 weights.append(np.full(int(both.sum()), np.hypot(dr, dc) * self.spec.resolution))
             n = int(self.navigable.sum())
-            graph = coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+            edges = (np.concatenate(rows), np.concatenate(cols))
+            graph = coo_matrix((np.concatenate(weights), edges), shape=(n, n))
             self._graph = (graph.tocsr(), index)
         return self._graph
 
@@ -207,37 +231,48 @@ class NavigableGrid:
         """
         field = self.distance_field(b_xy)
         start = self.spec.world_to_cell(np.asarray(a_xy, dtype=float)[:2])
-        r, c = int(start[0]), int(start[1])
-        h, w = self.spec.shape
-        if not (0 <= r < h and 0 <= c < w) or not np.isfinite(field[r, c]):
-            # start between centres: step onto the best neighbour first
-            best, cell = np.inf, None
-            for dr, dc in [(0, 0)] + _NEIGHBOURS8:
-                rr, cc = r + dr, c + dc
-                if 0 <= rr < h and 0 <= cc < w and field[rr, cc] < best:
-                    best, cell = field[rr, cc], (rr, cc)
-            if cell is None:
-                return np.zeros((0, 2))
-            r, c = cell
+        cell = self._entry_cell(field, int(start[0]), int(start[1]))
+        if cell is None:
+            return np.zeros((0, 2))
         goal_cell = self.cell_of(b_xy)
-        cells = [(r, c)]
-        limit = max_cells if max_cells is not None else h * w
-        while (r, c) != goal_cell and len(cells) < limit:
-            best, nxt = 0.0, None  # steepest descent per metre, so diagonals are not favoured
-            for dr, dc in _NEIGHBOURS8:
-                rr, cc = r + dr, c + dc
-                if 0 <= rr < h and 0 <= cc < w:
-                    slope = (field[rr, cc] - field[r, c]) / np.hypot(dr, dc)
-                    if slope < best:
-                        best, nxt = slope, (rr, cc)
-            if nxt is None:  # no downhill neighbour: a discretisation plateau next to the goal
+        cells = [cell]
+        limit = max_cells if max_cells is not None else field.size
+        while cell != goal_cell and len(cells) < limit:
+            cell = self._steepest_neighbour(field, cell)
+            if cell is None:  # no downhill neighbour: a discretisation plateau next to the goal
+                cell = cells[-1]
                 break
-            r, c = nxt
-            cells.append(nxt)
+            cells.append(cell)
         path = self.spec.cell_to_world(np.array(cells))
-        if (r, c) == goal_cell:
+        if cell == goal_cell:
             path = np.vstack([path, np.asarray(b_xy, dtype=float)[None, :2]])
         return path
+
+    def _entry_cell(self, field: np.ndarray, r: int, c: int) -> tuple[int, int] | None:
+        """The start cell, or, when it is off the grid or unreachable (a start between centres), its
+        3x3 neighbour with the smallest distance; None when none is reachable."""
+        h, w = self.spec.shape
+        if 0 <= r < h and 0 <= c < w and np.isfinite(field[r, c]):
+            return r, c
+        best, cell = np.inf, None
+        for dr, dc in [(0, 0)] + _NEIGHBOURS8:
+            rr, cc = r + dr, c + dc
+            if 0 <= rr < h and 0 <= cc < w and field[rr, cc] < best:
+                best, cell = field[rr, cc], (rr, cc)
+        return cell
+
+    def _steepest_neighbour(self, field: np.ndarray, cell: tuple[int, int]) -> tuple[int, int] | None:
+        """The neighbour with the steepest descent per metre (so diagonals are not favoured), if any."""
+        h, w = self.spec.shape
+        r, c = cell
+        best, nxt = 0.0, None
+        for dr, dc in _NEIGHBOURS8:
+            rr, cc = r + dr, c + dc
+            if 0 <= rr < h and 0 <= cc < w:
+                slope = (field[rr, cc] - field[r, c]) / np.hypot(dr, dc)
+                if slope < best:
+                    best, nxt = slope, (rr, cc)
+        return nxt
 
 
 @dataclass

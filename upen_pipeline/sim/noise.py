@@ -39,7 +39,7 @@ class GaussianMixture:
 
 
 def load_ans_mixtures(path: str | Path = ANS_GMM_PATH) -> dict[str, GaussianMixture]:
-    """The ANS odometry mixtures per model ('fwd', 'left', 'right'), heading converted from degrees to radians."""
+    """The ANS odometry mixtures per model ('fwd', 'left', 'right'), heading converted to radians."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"odometry noise file '{path}' does not exist")
@@ -99,7 +99,9 @@ class TruncatedGaussian:
     def std(self) -> np.ndarray:
         return np.sqrt(np.asarray(self.variance, dtype=float))
 
-    def sample(self, rng: np.random.Generator, size: int, lower: list[float | None] | None = None) -> np.ndarray:
+    def sample(
+        self, rng: np.random.Generator, size: int, lower: list[float | None] | None = None
+    ) -> np.ndarray:
         """(size, k) draws, each axis cut at +-3 sigma and, where given, below at `lower` (inverse-CDF)."""
         mean, std = np.asarray(self.mean, dtype=float), self.std
         a = np.full(len(mean), -3.0)
@@ -118,9 +120,11 @@ class MotionNoiseModel:
     rotation: TruncatedGaussian  # (CCW yaw,)
 
 
-# habitat-sim pyrobot_noisy_controls: LoCoBot, Proportional controller (upen_code_facts section 13b).
+# habitat-sim pyrobot_noisy_controls: LoCoBot, Proportional controller.
 LOCOBOT_PROPORTIONAL = {
-    "linear": MotionNoiseModel(TruncatedGaussian((0.017, 0.042), (0.007, 0.023)), TruncatedGaussian((0.031,), (0.026,))),
+    "linear": MotionNoiseModel(
+        TruncatedGaussian((0.017, 0.042), (0.007, 0.023)), TruncatedGaussian((0.031,), (0.026,))
+    ),
     "rotational": MotionNoiseModel(
         TruncatedGaussian((0.001, 0.005), (0.001, 0.004)), TruncatedGaussian((0.043,), (0.017,))
     ),
@@ -166,7 +170,8 @@ class ActuationNoise:
         cut_scale = 1.0 / max(m, 1.0)
         if turn == 0.0:
             motion = self.model["linear"]
-            trans = motion.translation.sample(self.rng, n, [-(1 - MIN_FRACTION) * abs(forward) * cut_scale, None])
+            lowest = -(1 - MIN_FRACTION) * abs(forward) * cut_scale
+            trans = motion.translation.sample(self.rng, n, [lowest, None])
             rot = motion.rotation.sample(self.rng, n)
         else:
             motion = self.model["rotational"]
@@ -175,6 +180,7 @@ class ActuationNoise:
         sign_f = 1.0 if forward + 1e-8 >= 0 else -1.0
         sign_t = 1.0 if turn + 1e-8 >= 0 else -1.0
         out = np.stack(
-            [forward + sign_f * m * trans[:, 0], -sign_f * m * trans[:, 1], turn + sign_t * m * rot[:, 0]], axis=-1
+            [forward + sign_f * m * trans[:, 0], -sign_f * m * trans[:, 1], turn + sign_t * m * rot[:, 0]],
+            axis=-1,
         )
         return out[0] if size is None else out

@@ -8,21 +8,14 @@ clearance is at least its radius (habitat's ALLOW_SLIDING = False), then takes t
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import IntEnum
 
 import numpy as np
 
+from upen_pipeline.actions import Action
 from upen_pipeline.config import RobotConfig
 from upen_pipeline.geometry import between, compose
 from upen_pipeline.sim.geodesic import ClearanceField
 from upen_pipeline.sim.noise import ActuationNoise
-
-
-class Action(IntEnum):
-    STOP = 0
-    MOVE_FORWARD = 1
-    TURN_LEFT = 2
-    TURN_RIGHT = 3
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """What a scene is: axis-aligned boxes, from which both the render mesh and the GT grid are made.
 
-Procedural scenes (`scenes.py`) and imported floor plans (`floorplans.py`) both produce a `Scene`, so
+Procedural scenes (`procedural.py`) and imported floor plans (`floorplans.py`) both produce a `Scene`, so
 the depth the agent sees and the ground truth it is scored against come from the same geometry.
 """
 
@@ -11,8 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from upen_pipeline.geometry import GridSpec
-
-UNKNOWN, OCCUPIED, FREE = 0, 1, 2
+from upen_pipeline.map_classes import FREE, OCCUPIED, UNKNOWN
 
 # Box corner offsets and the 12 outward-facing triangles of a unit cube.
 _CORNERS = np.array(
@@ -75,7 +74,8 @@ class Scene:
 
     def bounds_xy(self, margin: float = 0.0) -> tuple[float, float, float, float]:
         b = self.boxes
-        return (b[:, 0].min() - margin, b[:, 1].min() - margin, b[:, 3].max() + margin, b[:, 4].max() + margin)
+        lo, hi = b[:, :2].min(axis=0) - margin, b[:, 3:5].max(axis=0) + margin
+        return (lo[0], lo[1], hi[0], hi[1])
 
     def grid_spec(self, resolution: float = 0.05, margin: float = 0.5) -> GridSpec:
         x0, y0, x1, y1 = self.bounds_xy(margin)

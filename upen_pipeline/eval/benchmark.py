@@ -1,40 +1,34 @@
-"""`python -m upen_pipeline.bench`: per-stage step timing of the pipeline against its speed targets.
+"""Per-stage step timing of the pipeline against its speed targets (what `upen-bench` measures).
 
-    python -m upen_pipeline.bench                       # everything, configs/bench.yaml
-    python -m upen_pipeline.bench --only sim --out runs/bench-sim.json
-    python -m upen_pipeline.bench --only planning --set planner.name=BITstar
+    results, weights = run_benchmark(load_config("bench"), ("sim", "mapping"))
+    targets = checks(results)
 
 Sections: `sim` (one depth frame; scene generation per scene), `mapping` (ensemble inference on one
 crop; one mapping update = projection + observed fusion + member fusion), `planning` (one replanning
 call on a map built by driving the fixed episode), `slam` (the noisy episode with slam poses: SLAM
-per step and the whole step), `episode` (per-stage times over the fixed episode, noise-free). `all`
-runs every section. Times are wall ms: median and p95 over repeats; ratios are against a baseline
-measured in the same process (the machine may be shared: compare ratios, not absolute numbers).
-Without the trained weights file the ensemble is an untrained one of the same architecture, which
-costs the same to run; the output says so.
+per step and the whole step), `episode` (per-stage times over the fixed episode, noise-free). Times
+are wall ms: median and p95 over repeats; ratios are against a baseline measured in the same process
+(the machine may be shared: compare ratios, not absolute numbers). Without the trained weights file
+the ensemble is an untrained one of the same architecture, which costs the same to run.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import os
-import platform
 import sys
 import time
 from collections import defaultdict
-from pathlib import Path
+from collections.abc import Sequence
 
 import numpy as np
 
 from upen_pipeline.agent import Agent
-from upen_pipeline.config import Config, load_config
+from upen_pipeline.config import Config
 from upen_pipeline.geometry import between
 from upen_pipeline.policies.registry import get_method
+from upen_pipeline.sim.catalog import load_scene, resolve_scenes
 from upen_pipeline.sim.env import UpenEnv
 from upen_pipeline.sim.episodes import generate_scene_episodes
 from upen_pipeline.sim.geodesic import SceneGeometry
-from upen_pipeline.sim.scenes import load_scene, resolve_scenes
 
 SECTIONS = ("sim", "mapping", "planning", "slam", "episode")
 
@@ -122,7 +116,8 @@ def drive(config: Config, ensemble, steps: int, method: str = "upen"):
         obs, _, terminated, truncated, _ = env.step(action)
         t2 = time.perf_counter()
         plan_ms = sum(agent.navigator.plan_ms[calls:])
-        stage_plan = agent.timer.stages["planning"][-1] if len(agent.timer.stages["planning"]) > planned else 0.0
+        planning = agent.timer.stages["planning"]
+        stage_plan = planning[-1] if len(planning) > planned else 0.0
         timing["agent_step_ms"].append((t1 - t0) * 1e3)
         timing["sim_step_ms"].append((t2 - t1) * 1e3)
         timing["planning_per_step_ms"].append(plan_ms)
@@ -153,8 +148,9 @@ def episode_report(agent: Agent, timing: dict) -> dict:
 # Sections
 # ----------------------------------------------------------------------------------------------
 def bench_sim(config: Config, repeats: int, scenes: int) -> dict:
+    from upen_pipeline.sim.catalog import scene_seed
+    from upen_pipeline.sim.procedural import generate_scene
     from upen_pipeline.sim.renderer import DepthRenderer
-    from upen_pipeline.sim.scenes import generate_scene, scene_seed
 
     names = resolve_scenes("test", count=scenes)
     generation, geometry_ms = [], []
@@ -202,7 +198,8 @@ def bench_mapping(config: Config, ensemble, repeats: int, warm_steps: int) -> di
         mapper.maps.update(predicted, pose)
 
     parts = {
-        "projection_ms": stats(_timed(lambda: mapper.projector.project_to_map(depth, pose, mapper.spec), repeats)),
+        "projection_ms": stats(_timed(lambda: mapper.projector.project_to_map(depth, pose, mapper.spec),
+                                      repeats)),
         "crop_ms": stats(_timed(lambda: mapper.observed.egocentric(pose), repeats)),
         "member_fusion_ms": stats(_timed(lambda: mapper.maps.update(predicted, pose), repeats)),
         "observed_fusion_ms": stats(_timed(
@@ -299,87 +296,27 @@ def checks(results: dict) -> list[dict]:
     return out
 
 
-def format_table(results: dict, targets: list[dict]) -> str:
-    lines = ["| measurement | value (ms) | p95 (ms) | target (ms) | |", "|---|---|---|---|---|"]
-    for c in targets:
-        lines.append(f"| {c['name']} ({c['statistic']}) | {c['measured_ms']:.2f} | {c['p95_ms']:.2f} | "
-                     f"<= {c['target_ms']:g} | {'ok' if c['meets'] else 'MISSES'} |")
-    extra = []
-    for section in SECTIONS:
-        r = results.get(section, {})
-        for key, value in r.items():
-            if isinstance(value, dict) and "median" in value and not any(
-                    c["section"] == section and c["key"] == key for c in targets):
-                extra.append(f"| {section}: {key} (median) | {value['median']:.2f} | {value['p95']:.2f} | | |")
-            elif isinstance(value, float) and ("_vs_" in key or key.startswith("steps_per") or "amortised" in key):
-                extra.append(f"| {section}: {key} | {value:.3g} | | | |")
-    return "\n".join(lines + extra)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m upen_pipeline.bench", description=__doc__.split("\n")[0])
-    p.add_argument("--only", choices=(*SECTIONS, "all"), default="all")
-    p.add_argument("--out", default="runs/bench.json", help="JSON output file")
-    p.add_argument("--config", default="bench", help="YAML file or a name in configs/")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--repeats", type=int, default=50, help="repeats per micro-benchmark")
-    p.add_argument("--scenes", type=int, default=5, help="scenes generated for the scene-generation timing")
-    p.add_argument("--warm-steps", type=int, default=100, help="steps driven before timing mapping / planning")
-    return p
-
-
-def main(argv=None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(argv)
-    try:
-        if args.repeats < 1 or args.scenes < 1 or args.warm_steps < 1:
-            raise ValueError("--repeats, --scenes and --warm-steps must be >= 1")
-        config = load_config(args.config, args.overrides)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    wanted = SECTIONS if args.only == "all" else (args.only,)
-    load_before = os.getloadavg()
-    results: dict = {}
+def run_benchmark(config: Config, sections: Sequence[str] = SECTIONS, repeats: int = 50, scenes: int = 5,
+                  warm_steps: int = 100) -> tuple[dict, str]:
+    """(results per section, which weights the ensemble has) for the chosen `sections`, in order."""
+    unknown = [s for s in sections if s not in SECTIONS]
+    if unknown:
+        raise ValueError(f"unknown benchmark section(s) {unknown}; valid: {', '.join(SECTIONS)}")
+    if repeats < 1 or scenes < 1 or warm_steps < 1:
+        raise ValueError("--repeats, --scenes and --warm-steps must be >= 1")
     ensemble, weights = (None, "not used")
-    if set(wanted) - {"sim"}:
+    if set(sections) - {"sim"}:
         ensemble, weights = bench_ensemble(config)
     steps = config.eval.steps
-    for section in wanted:
-        print(f"bench: {section} ...", file=sys.stderr)
-        if section == "sim":
-            results["sim"] = bench_sim(config, args.repeats, args.scenes)
-        elif section == "mapping":
-            results["mapping"] = bench_mapping(config, ensemble, args.repeats, args.warm_steps)
-        elif section == "planning":
-            results["planning"] = bench_planning(config, ensemble, max(5, args.repeats // 5), args.warm_steps)
-        elif section == "slam":
-            results["slam"] = bench_slam(config, ensemble, steps)
-        elif section == "episode":
-            results["episode"] = bench_episode(config, ensemble, steps)
-    targets = checks(results)
-    import torch
-
-    data = {
-        "command": "python -m upen_pipeline.bench " + " ".join(argv),
-        "sections": list(wanted),
-        "weights": weights,
-        "host": {"cpus": os.cpu_count(), "loadavg_before": load_before, "loadavg_after": os.getloadavg(),
-                 "torch_threads": torch.get_num_threads(), "python": platform.python_version()},
-        "config": config.model_dump(mode="json"),
-        "results": results,
-        "targets": targets,
+    measure = {
+        "sim": lambda: bench_sim(config, repeats, scenes),
+        "mapping": lambda: bench_mapping(config, ensemble, repeats, warm_steps),
+        "planning": lambda: bench_planning(config, ensemble, max(5, repeats // 5), warm_steps),
+        "slam": lambda: bench_slam(config, ensemble, steps),
+        "episode": lambda: bench_episode(config, ensemble, steps),
     }
-    from upen_pipeline.eval.report import json_safe
-
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(json_safe(data), indent=2, allow_nan=False))
-    print(format_table(results, targets))
-    print(f"weights: {weights}; load average {load_before[0]:.1f} -> {os.getloadavg()[0]:.1f} on "
-          f"{os.cpu_count()} cores; written {out}", file=sys.stderr)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    results: dict = {}
+    for section in sections:
+        print(f"bench: {section} ...", file=sys.stderr)
+        results[section] = measure[section]()
+    return results, weights

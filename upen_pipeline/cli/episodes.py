@@ -1,8 +1,8 @@
-"""Episode sets from the command line.
+"""`upen-episodes` (`python -m upen_pipeline.cli.episodes`): episode sets from the command line.
 
-    python -m upen_pipeline.episodes generate --split test --set pointnav-hard --scenes 5 --per-scene 4 \
+    upen-episodes generate --split test --set pointnav-hard --scenes 5 --per-scene 4 \
         --seed 0 --out runs/episodes/test_hard.json.gz
-    python -m upen_pipeline.episodes stats runs/episodes/test_hard.json.gz [--validate]
+    upen-episodes stats runs/episodes/test_hard.json.gz [--validate]
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import argparse
 import sys
 
 from upen_pipeline.config import load_config
+from upen_pipeline.sim.catalog import resolve_scenes
 from upen_pipeline.sim.episodes import (
     EPISODE_SETS,
     generate_episodes,
@@ -19,7 +20,6 @@ from upen_pipeline.sim.episodes import (
     save_episodes,
     table_iv_stats,
 )
-from upen_pipeline.sim.scenes import resolve_scenes
 
 
 def format_table_iv(name: str, stats: dict) -> str:
@@ -38,7 +38,8 @@ def _generate(args) -> int:
     episodes, found = generate_episodes(names, args.set, args.per_scene, seed=args.seed, config=config)
     for name, n in found.items():
         if n < args.per_scene:
-            print(f"scene {name}: only {n}/{args.per_scene} '{args.set}' episodes (rejection budget exhausted)")
+            print(f"scene {name}: only {n}/{args.per_scene} '{args.set}' episodes "
+                  "(rejection budget exhausted)")
     path = save_episodes(
         episodes, args.out, goal_radius=config.policy.success_radius,
         episode_set=args.set, split=args.split, seed=args.seed, scenes=names,
@@ -60,11 +61,12 @@ def _stats(args) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m upen_pipeline.episodes", description=__doc__.splitlines()[0])
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="upen-episodes", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     gen = sub.add_parser("generate", help="generate an episode set and write it as json.gz")
-    gen.add_argument("--split", default="test", help="scene split or scene spec (test, val, test:3, plan.yaml, glob)")
+    gen.add_argument("--split", default="test",
+                     help="scene split or scene spec (test, val, test:3, plan.yaml, glob)")
     gen.add_argument("--set", default="pointnav", choices=sorted(EPISODE_SETS))
     gen.add_argument("--scenes", type=int, default=None, help="number of scenes of the split (default: all)")
     gen.add_argument("--per-scene", type=int, default=4)
@@ -74,9 +76,13 @@ def main(argv: list[str] | None = None) -> int:
     st.add_argument("file")
     st.add_argument("--validate", action="store_true", help="also check every episode against its scene")
     for p in (gen, st):
-        p.add_argument("--config", default=None, help="config YAML (path or name in configs/)")
+        p.add_argument("--config", default=None, help="config YAML (a path or a packaged config name)")
         p.add_argument("--override", action="append", default=[], metavar="KEY=VALUE")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         return _generate(args) if args.command == "generate" else _stats(args)
     except (ValueError, FileNotFoundError) as e:

@@ -1,11 +1,11 @@
-"""`python -m upen_pipeline.report`: rebuild tables from stored runs and compare runs side by side.
+"""`upen-report` (`python -m upen_pipeline.cli.report`): rebuild tables from stored runs, side by side.
 
-    python -m upen_pipeline.report runs/eval                     # a suite: its Tables I-IV again
-    python -m upen_pipeline.report runs/a runs/b --out cmp       # runs: one row per run directory
+    upen-report runs/eval                     # a suite: its Tables I-IV again
+    upen-report runs/a runs/b --out cmp       # runs: one row per run directory
 
-A directory with suite.json (from `python -m upen_pipeline.eval.suite`) gets its paper tables
-rebuilt in place (report.md / .json); run directories (config.yaml + episodes.jsonl) are compared
-side by side and written to --out (.md and .json), and printed.
+A directory with suite.json (from `upen-eval`) gets its paper tables rebuilt in place (report.md /
+.json); run directories (config.yaml + episodes.jsonl) are compared side by side, printed, and with
+--out written as .md and .json.
 """
 
 from __future__ import annotations
@@ -18,15 +18,17 @@ from pathlib import Path
 from upen_pipeline.eval import report
 from upen_pipeline.eval.suite import build_report
 
+COMMAND = "python -m upen_pipeline.cli.report"
+
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m upen_pipeline.report", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="upen-report", description=__doc__.split("\n")[0])
     p.add_argument("dirs", nargs="+", metavar="RUN_DIR", help="run directories and / or suite directories")
     p.add_argument("--out", default=None, help="comparison output path without suffix (default: print only)")
     return p
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     runs = []
@@ -46,8 +48,7 @@ def main(argv=None) -> int:
     for t in tables:
         print(t.markdown())
     if args.out:
-        command = "python -m upen_pipeline.report " + shlex.join(argv)
-        md, js = report.write_report(args.out, "Runs compared", tables, runs, command)
+        md, js = report.write_report(args.out, "Runs compared", tables, runs, f"{COMMAND} {shlex.join(argv)}")
         print(f"written {md} and {js}", file=sys.stderr)
     return 0
 

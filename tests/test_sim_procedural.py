@@ -1,22 +1,40 @@
+"""The procedural generator: pinned output, the layout pieces on hand-built cases, 20 test scenes."""
+
+import hashlib
+
 import numpy as np
 import pytest
 from scipy import ndimage
 
 from upen_pipeline.config import SceneConfig
 from upen_pipeline.geometry import GridSpec
-from upen_pipeline.sim.scene import FREE, OCCUPIED, UNKNOWN
-from upen_pipeline.sim.scenes import (
-    _NavigableTracker,
-    generate_scene,
-    load_scene,
-    navigable_mask,
-    resolve_scenes,
-    scene_seed,
-)
+from upen_pipeline.map_classes import FREE, OCCUPIED, UNKNOWN
+from upen_pipeline.sim.catalog import load_scene, resolve_scenes
+from upen_pipeline.sim.furniture import NavigableTracker
+from upen_pipeline.sim.geodesic import clearance_cells, navigable_mask
+from upen_pipeline.sim.lattice import Rect, metres, tick_range, ticks, uniform_ticks
+from upen_pipeline.sim.procedural import generate_scene
+from upen_pipeline.sim.rooms import Room, footprint, split_rooms
+from upen_pipeline.sim.walls import DOOR_MARGIN, Door, adjacencies, choose_doors, interior, wall_rects
 
 RES = 0.05
 RADIUS = 0.18
 N_SCENES = 20
+
+# sha256 of (boxes float64 bytes, GT at 5 cm, ",".join(kinds)), captured from the generator before it
+# was split into modules: a change here means every scene of every split changed.
+PINNED = {
+    "test:0": (
+        "30ef4f5d5e54eb1b340755b9386e510f39495a055ae5a6cda220211df3f6e389",
+        "ad92cfb0aafd1785b45d33191840265389fb2a90d54310fe7c68dceab16f5bd8",
+        "bd80262f09f0254f7c6ad37dd1a6e7a846b7f73df60cb0449134c162fc926ef3",
+    ),
+    "test:26": (
+        "14bcd5a0fc265619b1e43edcd3dc4e5a605d4ce2f7efd7c4fe2aa89fc1d24a29",
+        "b60707d07630b9075d4b6e6474bc96977dddb5162ea6abc3f07d7f32e2deb3ea",
+        "62698bb57129b3a669a97bde31566b434b6b6df2d4bc2240ea056a24cd68ea10",
+    ),
+}
 
 
 @pytest.fixture(scope="module")
@@ -25,58 +43,72 @@ def test_scenes():
     return [(s, *s.ground_truth(s.grid_spec(RES))) for s in scenes]
 
 
-# ----- names and splits -------------------------------------------------------------------------
-def test_split_seeds_are_disjoint_ranges():
-    assert scene_seed("train:0") == 0 and scene_seed("train:9999") == 9999
-    assert scene_seed("val:0") == 10000 and scene_seed("val:999") == 10999
-    assert scene_seed("test:17") == 20017
+def _sha(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
 
 
-def test_resolve_scenes_expands_splits_indices_paths_and_globs(tmp_path):
-    assert resolve_scenes("test", 3) == ["test:0", "test:1", "test:2"]
-    assert len(resolve_scenes("val")) == 1000
-    assert resolve_scenes("test:3") == ["test:3"]
-    for name in ("b.yaml", "a.json", "c.txt"):
-        (tmp_path / name).write_text("{}")
-    assert resolve_scenes(str(tmp_path / "*")) == [str(tmp_path / "a.json"), str(tmp_path / "b.yaml")]
-    assert resolve_scenes(str(tmp_path / "b.yaml")) == [str(tmp_path / "b.yaml")]
+@pytest.mark.parametrize("name", sorted(PINNED))
+def test_generator_output_is_pinned(name):
+    scene = load_scene(name)
+    gt, _ = scene.ground_truth(scene.grid_spec(RES))
+    assert scene.boxes.dtype == np.float64 and gt.dtype == np.uint8
+    got = (_sha(scene.boxes.tobytes()), _sha(gt.tobytes()), _sha(",".join(scene.kinds).encode()))
+    assert got == PINNED[name]
 
 
-@pytest.mark.parametrize(
-    "spec, pattern",
-    [
-        ("bogus:1", "unknown scene 'bogus:1'"),
-        ("kitchen", "unknown scene 'kitchen'"),
-        ("test:1000", "index 1000 out of range"),
-        ("val:-1", "index -1 out of range"),
-        ("test:x", "index 'x' is not an integer"),
-    ],
-)
-def test_bad_names_raise_a_clear_error(spec, pattern):
-    with pytest.raises(ValueError, match=pattern):
-        load_scene(spec)
-    with pytest.raises(ValueError, match=pattern):
-        resolve_scenes(spec)
+# ----- lattice, rooms, walls on hand-built cases --------------------------------------------------
+def test_lattice_conversions_are_exact_on_ticks():
+    assert ticks(1.2) == 24 and metres(408) == 20.4 and metres(-3) == -0.15
+    assert tick_range(0.8, 1.0) == (16, 20) and tick_range(0.81, 0.84) == (17, 17)
+    rng = np.random.default_rng(0)
+    assert {uniform_ticks(rng, 0.10, 0.20) for _ in range(200)} == set(range(2, 5))
+    a, b = Rect(0, 0, 10, 4), Rect(10, 0, 12, 4)
+    assert a.area == 40 and not a.overlaps(b) and a.overlaps(b, gap=1)
+    assert Rect(1, 1, 3, 3).inside(a) and not b.inside(a)
 
 
-def test_glob_matching_nothing_and_missing_path(tmp_path):
-    with pytest.raises(ValueError, match="matches no floor-plan file"):
-        resolve_scenes(str(tmp_path / "*.yaml"))
-    with pytest.raises(FileNotFoundError, match="missing.yaml"):
-        load_scene(str(tmp_path / "missing.yaml"))
-    with pytest.raises(ValueError, match="count"):
-        resolve_scenes("test", 0)
+def test_footprint_blocks_share_edges_and_rooms_tile_each_block():
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        shape, blocks = footprint(rng, 120.0, 50)
+        assert shape in ("rect", "L", "T") and len(blocks) == (1 if shape == "rect" else 2)
+        assert all(min(b.w, b.h) >= 50 for b in blocks)
+        if len(blocks) == 2:
+            a, b = blocks
+            assert not a.overlaps(b) and a.overlaps(b, gap=1)  # disjoint but touching
+        for block in blocks:
+            rooms: list[Room] = []
+            split_rooms(rng, block, 240 * 20, 50, rooms)
+            assert sum(r.rect.area for r in rooms) == block.area
+            assert all(r.rect.inside(block) for r in rooms)
+            assert not any(r.rect.overlaps(s.rect) for i, r in enumerate(rooms) for s in rooms[i + 1 :])
 
 
-def test_same_seed_gives_identical_boxes_and_splits_differ():
-    a, b = load_scene("test:5"), load_scene("test:5")
-    assert np.array_equal(a.boxes, b.boxes) and a.kinds == b.kinds
-    assert a.name == "test:5" and a.metadata["seed"] == 20005
-    for other in (load_scene("test:6"), load_scene("val:5")):
-        assert other.boxes.shape != a.boxes.shape or not np.allclose(other.boxes, a.boxes)
+def test_two_rooms_get_one_door_and_six_walls():
+    rooms = [Room(Rect(0, 0, 40, 40), "room"), Room(Rect(40, 0, 80, 40), "room")]
+    edges = adjacencies(rooms, min_overlap=20 + 2 * DOOR_MARGIN)
+    assert [(e.a, e.b, e.axis, e.coord, e.lo, e.hi) for e in edges] == [(0, 1, "x", 40, 0, 40)]
+    doors = choose_doors(np.random.default_rng(0), rooms, edges, (16, 20))
+    assert len(doors) == 1 and doors[0].rooms == (0, 1) and doors[0].axis == "x"
+    assert 16 <= doors[0].hi - doors[0].lo <= 20
+    assert DOOR_MARGIN <= doors[0].lo and doors[0].hi <= 40 - DOOR_MARGIN
+    walls = wall_rects(rooms, [Door("x", 40, 10, 28, (0, 1))], thickness=4)
+    # On each line the wall spans [c - 2, c + 2); the shared wall stops flush at the door's edges and
+    # the other ends reach over the crossing walls.
+    assert sorted(walls, key=lambda r: (r.x0, r.y0)) == [
+        Rect(-2, -2, 2, 42),
+        Rect(-2, -2, 82, 2),
+        Rect(-2, 38, 82, 42),
+        Rect(38, -2, 42, 10),
+        Rect(38, 28, 42, 42),
+        Rect(78, -2, 82, 42),
+    ]
+    assert interior(rooms[0].rect, 4) == Rect(2, 2, 38, 38)
+    island = rooms + [Room(Rect(0, 90, 9, 99), "room")]  # touches neither room: no spanning tree
+    assert choose_doors(np.random.default_rng(0), island, edges, (16, 20)) is None
 
 
-# ----- the layout ---------------------------------------------------------------------------------
+# ----- 20 test scenes ---------------------------------------------------------------------------------
 def test_rooms_free_area_walls_and_ceiling(test_scenes):
     cfg = SceneConfig()
     for scene, gt, spec in test_scenes:
@@ -166,7 +198,7 @@ def test_furniture_kinds_heights_and_low_objects_are_free(test_scenes):
 
 def test_tables_are_four_legs_under_an_overhanging_top(test_scenes):
     n_tables = 0
-    for scene, gt, spec in test_scenes:
+    for scene, _, _ in test_scenes:
         kinds = np.array(scene.kinds)
         for piece in scene.metadata["furniture"]:
             if piece["name"] != "table":
@@ -192,7 +224,7 @@ def test_tables_are_four_legs_under_an_overhanging_top(test_scenes):
 
 def test_shelves_stand_against_walls_away_from_doors(test_scenes):
     n_shelves = 0
-    for scene, gt, spec in test_scenes:
+    for scene, _, _ in test_scenes:
         walls = _boxes_of(scene, "wall")
         for shelf in _boxes_of(scene, "shelf"):
             n_shelves += 1
@@ -224,7 +256,7 @@ def test_connectivity_check_drops_a_piece_that_blocks_a_passage():
     gt[10:50, 70:110] = FREE  # room B: x 3.5-5.5
     gt[20:40, 50:70] = FREE  # passage: y 1.0-2.0
     rooms = [[0.5, 0.5, 0, 2.5, 2.5, 0], [3.5, 0.5, 0, 5.5, 2.5, 0]]
-    tracker = _NavigableTracker(spec, gt.copy(), rooms, (RADIUS + RES) / RES)
+    tracker = NavigableTracker(spec, gt.copy(), rooms, clearance_cells(RES, RADIUS))
     assert tracker.connected(tracker.navigable)
     assert not tracker.try_add([[2.8, 1.2, 0.0, 3.2, 1.8, 0.8]])  # a table in the passage
     assert (tracker.gt == gt).all()  # rejected pieces leave no trace
@@ -246,30 +278,3 @@ def test_scene_config_is_respected():
         assert scene.metadata["furniture"] == []
 
 
-# ----- command line -------------------------------------------------------------------------------
-def test_cli_show_and_stats(tmp_path, capsys):
-    from upen_pipeline.scenes import main, start_pose
-
-    out = tmp_path / "scene.png"
-    assert main(["show", "test:3", "--out", str(out)]) == 0
-    assert out.stat().st_size > 10000
-    assert main(["stats", "test", "--count", "2"]) == 0
-    lines = capsys.readouterr().out.splitlines()
-    assert lines[2].startswith("test:0") and lines[3].startswith("test:1") and "median" in lines[-1]
-    assert main(["show", "test:1000"]) == 2
-    assert "index 1000 out of range" in capsys.readouterr().err
-
-    scene = load_scene("test:3")
-    x, y, yaw = start_pose(scene)
-    gt, spec = scene.ground_truth(scene.grid_spec(RES))
-    assert navigable_mask(gt, RES)[tuple(spec.world_to_cell([x, y]))]
-    largest = max(
-        (r for r in scene.metadata["rooms"] if r["kind"] == "room"),
-        key=lambda r: (r["interior"][2] - r["interior"][0]) * (r["interior"][3] - r["interior"][1]),
-    )
-    x0, y0, x1, y1 = largest["interior"]
-    assert x0 < x < x1 and y0 < y < y1
-    to_centre = np.array([(x0 + x1) / 2 - x, (y0 + y1) / 2 - y])
-    assert np.dot(to_centre, [np.cos(yaw), np.sin(yaw)]) > 0.9 * np.linalg.norm(
-        to_centre
-    )  # faces into the room

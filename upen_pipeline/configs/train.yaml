@@ -1,5 +1,6 @@
-# Training of the shipped occupancy-predictor ensemble (`make train`). Sized for < 1 h on 2 CPU cores:
-# data generation ~11 min (2 workers), 4 members x <= 18 min each (2 at a time; early stopping ends them at ~9).
+# Training of the shipped occupancy-predictor ensemble (`make train`), sized for a small CPU machine:
+# data generation on 2 workers, the 4 members trained 2 at a time, early stopping before max_epochs,
+# and max_minutes as the hard cap.
 include: default.yaml
 seed: 0
 predictor: {members: 4, base_channels: 8, downsample: 2, threads: 2}
@@ -10,7 +11,6 @@ train:
   steps_per_episode: 200
   store_every: 10
   min_goal_distance: 2.0
-  lookahead: 0.5
   data_dir: runs/train/data
   workers: 2
   threads: 1
@@ -22,5 +22,3 @@ train:
   patience: 3
   mirror_augment: true
   max_minutes: 36
-  checkpoint: runs/train/checkpoint.pt
-  out: upen_pipeline/weights/occupancy_ensemble.safetensors

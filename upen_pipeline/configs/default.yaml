@@ -1,4 +1,4 @@
-# Defaults of the paper and the authors' code (DESIGN.md section 3). Every other config includes this.
+# Defaults of the paper and the authors' code. Every other config includes this.
 seed: 0
 sensor: {width: 256, height: 256, hfov_deg: 90.0, camera_height: 1.25, min_depth: 0.0, max_depth: 10.0}
 robot: {forward_step: 0.25, turn_deg: 10.0, radius: 0.18}
