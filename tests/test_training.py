@@ -22,7 +22,7 @@ from upen_pipeline.mapping.predictor import Architecture, init_model, pack_membe
 from upen_pipeline.training.checkpoint import MemberState, load_member_state, save_member_state
 from upen_pipeline.training.config import load_train_config
 from upen_pipeline.training.data import generate_split, shard_dir
-from upen_pipeline.training.dataset import CropDataset, dequantise, mirror, quantise
+from upen_pipeline.training.dataset import NO_TARGET, CropDataset, dequantise, mirror, quantise
 from upen_pipeline.training.evaluate import class_scores, expected_calibration_error
 from upen_pipeline.training.fit import masked_cross_entropy, member_checkpoint, train_ensemble, train_steps
 from upen_pipeline.training.model_card import evaluate_and_document
@@ -238,11 +238,20 @@ def test_mirror_reflects_about_the_agent_row():
     target[0, h // 2 + 2, 5] = OCCUPIED
     mx, mt = mirror(x, target, torch.tensor([True]))
     assert mx[0, 2, h // 2 - 2, 5] == 1.0 and mt[0, h // 2 - 2, 5] == OCCUPIED  # now 2 rows to the right
-    assert mt[0, 0].eq(UNKNOWN).all() and torch.equal(
+    assert mt[0, 0].eq(NO_TARGET).all() and torch.equal(  # the row without a source: no label
         mx[0, :, 0], torch.tensor([1.0, 0, 0])[:, None].expand(3, w)
     )
     same_x, same_t = mirror(x, target, torch.tensor([False]))
     assert torch.equal(same_x, x) and torch.equal(same_t, target)
+
+
+def test_void_class_is_learnt_only_when_asked():
+    logits = torch.zeros(1, 3, 2, 2)
+    logits[0, FREE] = 5.0  # confident "free" everywhere
+    target = torch.tensor([[[FREE, FREE], [UNKNOWN, UNKNOWN]]])
+    ignored = masked_cross_entropy(logits, target, void_class=False)
+    learnt = masked_cross_entropy(logits, target, void_class=True)
+    assert float(ignored) < 0.02 < float(learnt)  # outside cells called free cost only with the void class
 
 
 def test_class_scores_and_calibration_known_answers():

@@ -32,6 +32,7 @@ class TrainConfig(BaseModel):
     max_epochs: int = Field(30, ge=1)
     patience: int = Field(3, ge=1)
     mirror_augment: bool = True
+    void_class: bool = True  # learn "outside the building" (GT unknown) as a class, not ignore it
     max_minutes: float | None = Field(None, gt=0.0)  # training time budget for all members together
 
 

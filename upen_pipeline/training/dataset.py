@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from upen_pipeline.map_classes import UNKNOWN
 from upen_pipeline.training.shards import read_shard
 
 
@@ -41,9 +40,12 @@ class CropDataset:
         return dequantise(self.inputs[index]), self.gt[index].long(), self.observed[index].bool()
 
 
+NO_TARGET = -100  # label of cells the loss ignores (torch's ignore_index)
+
+
 def mirror(x: torch.Tensor, target: torch.Tensor, flip: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Mirror the `flip` samples left-right about the agent row (H//2); the row without a source
-    becomes unknown.
+    becomes unknown in the input and unlabelled in the target.
 
     With an even crop, row r mirrors onto row H - r, so the flipped crop is shifted by one row.
     """
@@ -53,6 +55,6 @@ def mirror(x: torch.Tensor, target: torch.Tensor, flip: torch.Tensor) -> tuple[t
     fx = torch.roll(torch.flip(x[flip], dims=[-2]), shifts=1, dims=-2)
     ft = torch.roll(torch.flip(target[flip], dims=[-2]), shifts=1, dims=-2)
     fx[:, :, 0] = torch.tensor([1.0, 0.0, 0.0])[:, None]
-    ft[:, 0] = UNKNOWN
+    ft[:, 0] = NO_TARGET
     x[flip], target[flip] = fx, ft
     return x, target

@@ -78,9 +78,9 @@ class _Cells:
         return np.concatenate(self.lists[key], axis=-1)
 
 
-def _gather(ensemble: Ensemble, data: CropDataset, batch_size: int) -> tuple[_Cells, _Cells]:
-    """(hidden-cell values, all-GT-known-cell values) over the whole data set."""
-    hidden_cells, known_cells = _Cells(), _Cells()
+def _gather(ensemble: Ensemble, data: CropDataset, batch_size: int) -> tuple[_Cells, _Cells, _Cells]:
+    """(hidden-cell values, all-GT-known-cell values, unobserved-outside-cell labels) over the data set."""
+    hidden_cells, known_cells, outside_cells = _Cells(), _Cells(), _Cells()
     for start in range(0, len(data), batch_size):
         x, target, seen = data.batch(torch.arange(start, min(start + batch_size, len(data))))
         probs = ensemble.predict(x.numpy())  # (B, N, 3, H, W)
@@ -89,6 +89,7 @@ def _gather(ensemble: Ensemble, data: CropDataset, batch_size: int) -> tuple[_Ce
         target, seen, x = target.numpy(), seen.numpy(), x.numpy()
         gt_known = target != UNKNOWN
         hidden = gt_known & ~seen
+        outside_cells.add(label=mean.argmax(axis=1)[~gt_known & ~seen])  # void: outside the building
         variance = (
             probs[:, :, OCCUPIED].var(axis=1, ddof=1)[hidden]
             if ensemble.members > 1
@@ -108,7 +109,7 @@ def _gather(ensemble: Ensemble, data: CropDataset, batch_size: int) -> tuple[_Ce
             observed_only=np.where(seen, observed_label, UNKNOWN)[gt_known],
             observed_free=np.where(seen, observed_label, FREE)[gt_known],
         )
-    return hidden_cells, known_cells
+    return hidden_cells, known_cells, outside_cells
 
 
 def _uncertainty(var: np.ndarray, abs_error: np.ndarray, wrong: np.ndarray, seed: int) -> dict[str, float]:
@@ -129,7 +130,8 @@ def _uncertainty(var: np.ndarray, abs_error: np.ndarray, wrong: np.ndarray, seed
 @torch.inference_mode()
 def evaluate_ensemble(ensemble: Ensemble, data: CropDataset, batch_size: int = 8, seed: int = 0) -> dict:
     """Metrics on the hidden cells of `data` (and, for reference, on every GT-known cell)."""
-    hidden, known = _gather(ensemble, data, batch_size)
+    hidden, known, outside = _gather(ensemble, data, batch_size)
+    outside_labels = outside["label"] if outside.lists else np.zeros(0, np.int64)
     gt, pred = hidden["gt"], hidden["pred"]
     is_occ = (gt == OCCUPIED).astype(np.float64)
     ece, reliability = expected_calibration_error(hidden["pocc"], is_occ)
@@ -149,6 +151,11 @@ def evaluate_ensemble(ensemble: Ensemble, data: CropDataset, batch_size: int = 8
             "ensemble_mean": class_scores(known["ensemble"], k_gt),
             "observed_only": class_scores(known["observed_only"], k_gt),
             "observed_unobserved_free": class_scores(known["observed_free"], k_gt),
+        },
+        "outside": {  # unobserved crop cells outside the building (GT unknown): should be void
+            "cells": len(outside_labels),
+            "predicted_void": float((outside_labels == UNKNOWN).mean()) if len(outside_labels) else float("nan"),
+            "predicted_free": float((outside_labels == FREE).mean()) if len(outside_labels) else float("nan"),
         },
         "calibration": {"ece_occupied": ece, "reliability": reliability},
         "uncertainty": _uncertainty(

@@ -31,23 +31,30 @@ from upen_pipeline.training.checkpoint import (
     save_member_state,
 )
 from upen_pipeline.training.config import TrainConfig
-from upen_pipeline.training.dataset import CropDataset, mirror
+from upen_pipeline.training.dataset import NO_TARGET, CropDataset, mirror
 from upen_pipeline.training.shards import count_samples
 
 MIN_IMPROVEMENT = 1e-4  # validation-loss gain that counts as better (early stopping)
 
 
-def masked_cross_entropy(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Mean cross-entropy over cells whose GT is known (GT-unknown cells are ignored); logits (B, 3, H, W)."""
-    return F.cross_entropy(logits, target, ignore_index=UNKNOWN)
+def loss_targets(target: torch.Tensor, void_class: bool) -> torch.Tensor:
+    """The labels the loss sees: with `void_class`, GT-unknown (outside the building) is a class to
+    predict, as the paper's predictor does; without, it is ignored."""
+    return target if void_class else torch.where(target == UNKNOWN, NO_TARGET, target)
+
+
+def masked_cross_entropy(logits: torch.Tensor, target: torch.Tensor, void_class: bool = False) -> torch.Tensor:
+    """Mean cross-entropy over the labelled cells; logits (B, 3, H, W)."""
+    return F.cross_entropy(logits, loss_targets(target, void_class), ignore_index=NO_TARGET)
 
 
 def train_steps(
-    model: GroupedUNet, optimizer: torch.optim.Optimizer, x: torch.Tensor, target: torch.Tensor
+    model: GroupedUNet, optimizer: torch.optim.Optimizer, x: torch.Tensor, target: torch.Tensor,
+    void_class: bool = False,
 ) -> float:
     """One optimisation step of a 1-member model on a batch; returns the loss."""
     model.train()
-    loss = masked_cross_entropy(model(x)[:, 0], target)
+    loss = masked_cross_entropy(model(x)[:, 0], target, void_class)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     optimizer.step()
@@ -55,16 +62,17 @@ def train_steps(
 
 
 @torch.inference_mode()
-def validation_loss(model: GroupedUNet, data: CropDataset, batch_size: int = 32) -> float:
-    """Cross-entropy per GT-known cell over all of `data`."""
+def validation_loss(model: GroupedUNet, data: CropDataset, batch_size: int = 32, void_class: bool = False) -> float:
+    """Cross-entropy per labelled cell over all of `data`."""
     model.eval()
     total, count = 0.0, 0
     for start in range(0, len(data), batch_size):
         x, target, _ = data.batch(torch.arange(start, min(start + batch_size, len(data))))
-        known = int((target != UNKNOWN).sum())
-        if known:
-            total += float(F.cross_entropy(model(x)[:, 0], target, ignore_index=UNKNOWN, reduction="sum"))
-            count += known
+        target = loss_targets(target, void_class)
+        labelled = int((target != NO_TARGET).sum())
+        if labelled:
+            total += float(F.cross_entropy(model(x)[:, 0], target, ignore_index=NO_TARGET, reduction="sum"))
+            count += labelled
     return total / max(count, 1)
 
 
@@ -137,7 +145,7 @@ class MemberTrainer:
             started = time.perf_counter()
             epoch = self.record["epoch"]
             losses, out_of_time = self._fit_epoch(train, subset, epoch, budget_s, started)
-            self._close_epoch(epoch, losses, validation_loss(self.model, val) if losses else float("inf"))
+            self._close_epoch(epoch, losses, validation_loss(self.model, val, void_class=self.tcfg.void_class) if losses else float("inf"))
             self.record["seconds"] += time.perf_counter() - started
             self._log_epoch()
             self._decide_stop(out_of_time, budget_s)
@@ -165,8 +173,8 @@ class MemberTrainer:
                 x, target, _ = train.batch(index)
                 if tcfg.mirror_augment:
                     x, target = mirror(x, target, flips[start: start + tcfg.batch_size])
-                if (target != UNKNOWN).any():
-                    losses.append(train_steps(self.model, self.optimizer, x, target))
+                if (loss_targets(target, tcfg.void_class) != NO_TARGET).any():
+                    losses.append(train_steps(self.model, self.optimizer, x, target, tcfg.void_class))
                     self.record["samples_seen"] += len(index)
                     bar.set_postfix(loss=f"{np.mean(losses[-20:]):.3f}")
         return losses, False

@@ -183,7 +183,16 @@ All GT-known crop cells ({allk["cells"]:,}; observed and hidden):
 {_row("ensemble mean (network everywhere)", allk["ensemble_mean"])}
 {_row("observed map only", allk["observed_only"])}
 {_row("observed map, unobserved = free", allk["observed_unobserved_free"])}
-"""
+{_outside(m)}"""
+
+
+def _outside(m: dict) -> str:
+    out = m.get("outside")
+    if not out or not out["cells"]:
+        return ""
+    return (f"\nUnobserved crop cells outside the building ({out['cells']:,}): "
+            f"{100 * out['predicted_void']:.1f}% predicted void (outside), "
+            f"{100 * out['predicted_free']:.1f}% predicted free.\n")
 
 
 def _uncertainty_and_limits(report: dict) -> str:
