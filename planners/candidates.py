@@ -16,7 +16,7 @@ from ompl import geometric as og
 from scipy.spatial.distance import directed_hausdorff
 
 from .paths import path_length, resample
-from .registry import make_planner, seed_ompl, termination_condition, use_objective
+from .registry import make_planner, python_objective_settings, seed_ompl, termination_condition, use_objective
 from .space import GridPlanningSpace
 
 ObjectiveFactory = Callable[[ob.SpaceInformation], ob.OptimizationObjective]
@@ -90,7 +90,9 @@ def paths_to_goal(
         objective = objective_factory(si) if with_objective else None
         if objective is not None:
             pdef.setOptimizationObjective(objective)  # must precede planner.setup()
-        solver = make_planner(planner, si, range_m=range_m, goal_bias=goal_bias, **(planner_settings or {}))
+        objective_settings = python_objective_settings(planner) if with_objective else {}
+        settings = {**objective_settings, **(planner_settings or {})}
+        solver = make_planner(planner, si, range_m=range_m, goal_bias=goal_bias, **settings)
         solver.setProblemDefinition(pdef)
         solver.setup()
         solver.solve(termination_condition(planner, max_iterations, time_limit))
@@ -214,7 +216,8 @@ def exploration_branches(
     pdef.setStartAndGoalStates(space.state(*start, si=si), space.state(*start, si=si), -1.0)
     if with_objective:
         pdef.setOptimizationObjective(objective_factory(si))
-    tree = make_planner(planner, si, range_m=range_m or max_length / 10, goal_bias=0.0)
+    settings = python_objective_settings(planner) if with_objective else {}
+    tree = make_planner(planner, si, range_m=range_m or max_length / 10, goal_bias=0.0, **settings)
     tree.setProblemDefinition(pdef)
     tree.setup()
     tree.solve(termination_condition(planner, iterations, time_limit))

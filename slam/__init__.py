@@ -10,7 +10,7 @@ from slam import se2
 
 _LAZY = {
     "ANS_ODOMETRY_SIGMAS": "slam.frontend",
-    "SlamConfig": "slam.frontend",
+    "FrontendConfig": "slam.frontend",
     "SlamEstimate": "slam.frontend",
     "SlamFrontend": "slam.frontend",
     "IcpConfig": "slam.icp",
@@ -22,10 +22,10 @@ _LAZY = {
 
 __all__ = [
     "ANS_ODOMETRY_SIGMAS",
+    "FrontendConfig",
     "IcpConfig",
     "IcpResult",
     "PoseGraph",
-    "SlamConfig",
     "SlamEstimate",
     "SlamFrontend",
     "depth_to_cloud",

@@ -31,7 +31,7 @@ _ACTION_IDS = {0: "STOP", 1: "MOVE_FORWARD", 2: "TURN_LEFT", 3: "TURN_RIGHT"}
 
 
 @dataclass(frozen=True)
-class SlamConfig:
+class FrontendConfig:
     """Front-end parameters (metres, radians)."""
 
     camera_height: float = 1.25
@@ -74,14 +74,17 @@ class SlamConfig:
 
     def __post_init__(self) -> None:
         if self.register_to not in ("frame", "keyframe"):
-            raise ValueError(f"SlamConfig.register_to: 'frame' or 'keyframe', got {self.register_to!r}")
+            raise ValueError(f"FrontendConfig.register_to: 'frame' or 'keyframe', got {self.register_to!r}")
         if self.voxel <= 0 or self.max_depth <= self.min_depth:
             raise ValueError(
-                f"SlamConfig: need voxel > 0 and max_depth > min_depth, got {self.voxel}, {self.min_depth}-{self.max_depth}"
+                "FrontendConfig: need voxel > 0 and max_depth > min_depth, "
+                f"got {self.voxel}, {self.min_depth}-{self.max_depth}"
             )
         for name, sig in {**self.odometry_sigmas, "default": self.default_odometry_sigmas}.items():
             if len(sig) != 3 or min(sig) <= 0:
-                raise ValueError(f"SlamConfig.odometry_sigmas[{name!r}]: need 3 positive sigmas, got {sig}")
+                raise ValueError(
+                    f"FrontendConfig.odometry_sigmas[{name!r}]: need 3 positive sigmas, got {sig}"
+                )
 
 
 @dataclass
@@ -120,14 +123,14 @@ class SlamFrontend:
     config : front-end parameters.
     """
 
-    def __init__(self, K: np.ndarray, config: SlamConfig | None = None) -> None:
+    def __init__(self, K: np.ndarray, config: FrontendConfig | None = None) -> None:
         K = np.asarray(K, dtype=float)
         if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
             raise ValueError(
                 f"K: expected finite 3x3 intrinsics with positive focal lengths, got {K.tolist()}"
             )
         self.K = K
-        self.config = config or SlamConfig()
+        self.config = config or FrontendConfig()
         self.reset()
 
     # ------------------------------------------------------------------ public API

@@ -63,11 +63,13 @@ class IcpConfig:
             )
         if not self.max_correspondence_distances or min(self.max_correspondence_distances) <= 0:
             raise ValueError(
-                f"IcpConfig.max_correspondence_distances: need positive values, got {self.max_correspondence_distances}"
+                "IcpConfig.max_correspondence_distances: need positive values, "
+                f"got {self.max_correspondence_distances}"
             )
         if self.residual_sigma not in ("point_to_plane", "inlier_rmse"):
             raise ValueError(
-                f"IcpConfig.residual_sigma: expected 'point_to_plane' or 'inlier_rmse', got {self.residual_sigma!r}"
+                "IcpConfig.residual_sigma: expected 'point_to_plane' or 'inlier_rmse', "
+                f"got {self.residual_sigma!r}"
             )
         if not 0.0 < self.gate_probability < 1.0:
             raise ValueError(f"IcpConfig.gate_probability: must be in (0, 1), got {self.gate_probability}")

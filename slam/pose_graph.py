@@ -135,7 +135,10 @@ class PoseGraph:
         self.num_factors[kind] += 1
 
     def update(self, extra_iterations: int = 0) -> None:
-        """Fold the queued factors into iSAM2; `extra_iterations` relinearise further (after loop closures)."""
+        """Fold the queued factors into iSAM2.
+
+        `extra_iterations` relinearise further (after loop closures).
+        """
         self._isam.update(self._graph, self._values)
         for _ in range(extra_iterations):
             self._isam.update()

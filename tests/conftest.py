@@ -117,7 +117,8 @@ class TwoRooms:
         boxes = [floor] + [[x0, y0, 0.0, x1, y1, h] for x0, y0, x1, y1 in rects]
         boxes += [[6.0, 3.5, 0.0, 6.8, 4.3, 0.75], [-t, -t, h, w + t, d + t, h + 0.1]]
         kinds = ["floor"] + ["wall"] * 6 + ["furniture", "ceiling"]
-        self.scenes = {"two-rooms": Scene("two-rooms", np.array(boxes), kinds, np.array([floor]), h, num_rooms=2)}
+        scene = Scene("two-rooms", np.array(boxes), kinds, np.array([floor]), h, num_rooms=2)
+        self.scenes = {"two-rooms": scene}
 
     def config(self, task: str = "explore", *extra):
         from upen_pipeline.config import load_config

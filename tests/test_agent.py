@@ -42,8 +42,8 @@ def test_direct_point_goal_reaches_the_other_room_and_stops(two_rooms):
 
 
 def test_noisy_odometry_with_dead_reckoning_drifts_but_runs(two_rooms):
-    r = explore(two_rooms, "fbe", steps=60, extra=["noise.actuation=true", "noise.odometry=true", "noise.noise_level=5",
-                                         "slam.mode=odometry"])
+    noisy = ["noise.actuation=true", "noise.odometry=true", "noise.noise_level=5", "slam.mode=odometry"]
+    r = explore(two_rooms, "fbe", steps=60, extra=noisy)
     assert r["ate"] > 0.0
 
 
@@ -66,7 +66,8 @@ def test_any_planner_runs_exploration_and_point_goal_end_to_end(two_rooms, plann
     assert r["steps"] == 25 and r["plans"] >= 2 and r["final_coverage_m2"] > 2.0
     cfg = two_rooms.config("pointnav", "policy.method=upen", *extra)
     env = two_rooms.env(cfg, "pointnav")
-    r = run_episode(cfg, "pointnav", two_rooms.pointnav_episode(env), env=env, agent=Agent(cfg, "pointnav", ensemble=ensemble))
+    r = run_episode(cfg, "pointnav", two_rooms.pointnav_episode(env), env=env,
+                    agent=Agent(cfg, "pointnav", ensemble=ensemble))
     assert r["plans"] >= 2 and r["soft_spl"] > 0.0  # it made progress towards the goal
 
 
@@ -103,8 +104,12 @@ def test_planning_window_holds_everything_known_the_agent_and_the_goal(two_rooms
     # The plan made in the window lies in it.
     plan = agent.navigator.plan_with(agent.navigator.policy, agent.mapper, agent.pose)
     r, c = agent.spec.world_to_cell(plan.path).T
-    assert (r >= rows.start).all() and (r < rows.stop).all() and (c >= cols.start).all() and (c < cols.stop).all()
+    assert (r >= rows.start).all() and (r < rows.stop).all()
+    assert (c >= cols.start).all() and (c < cols.stop).all()
     # Cells the observations call occupied are occupied for the planner too, whatever the prediction.
     window = (rows, cols)
-    blocked = agent.mapper.view(window).blocked(np.zeros(agent.mapper.occupied[window].shape, np.float32))
-    assert agent.mapper.occupied[window].any() and (blocked == agent.mapper.occupied[window]).all()
+    # So are cells the prediction calls outside the building (void).
+    view = agent.mapper.view(window)
+    blocked = view.blocked(np.zeros(view.occupied.shape, np.float32))
+    assert view.occupied.any() and (blocked == (view.occupied | view.void)).all()
+    assert not (view.void & ~agent.mapper.maps.predicted[window]).any()

@@ -187,6 +187,21 @@ def test_rows_follow_the_given_order_else_baselines_first(runs, tmp_path):
     assert [r.label for r in table.rows] == ["FBE", "UPEN", "no-longer-registered"]  # unknown: raw name, last
 
 
+def test_a_row_never_mixes_runs_of_different_settings(runs, tmp_path):
+    fbe_free, noisy = runs[0], runs[2]  # one row, two columns: they differ in noise and slam keys only
+    assert report.map_quality_table([fbe_free, noisy]).rows[0].label == "FBE"
+    other_seed = report.load_run(make_run(tmp_path, "fbe-noisy-seed1", "noisy", [
+        "policy.method=fbe", "slam.mode=odometry", "eval.steps=1000", "seed=1", "eval.workers=3"],
+        [explore_result("a", 1.0, 5.0, 10.0, 20.0)]))
+    with pytest.raises(ValueError) as err:
+        report.map_quality_table([fbe_free, other_seed])
+    assert str(err.value) == (f"row 'FBE' would mix runs of different settings: '{fbe_free.path}' has "
+                              f"seed=0, '{other_seed.path}' has seed=1")
+    nav, easy = runs[3], report.load_run(make_run(tmp_path, "pointnav-direct", "pointnav", [
+        "policy.method=direct", "eval.episode_set=pointnav"], []))
+    assert len(report.pointnav_table([nav, easy]).rows) == 1  # the episode set picks the column
+
+
 @pytest.mark.slow
 def test_quick_suite_resumes_to_the_same_tables(tmp_path):
     from upen_pipeline.cli import eval as suite

@@ -6,7 +6,7 @@ import pytest
 
 from upen_pipeline.config import load_config
 from upen_pipeline.eval.episode import episode_job
-from upen_pipeline.eval.runner import read_results, run_jobs
+from upen_pipeline.eval.runner import Interrupted, read_results, run_jobs
 from upen_pipeline.sim.catalog import load_scene
 from upen_pipeline.sim.episodes import episode_to_dict, generate_scene_episodes
 from upen_pipeline.sim.geodesic import SceneGeometry
@@ -68,12 +68,39 @@ def test_a_failing_job_is_recorded_and_the_run_goes_on(tmp_path):
     assert "traceback" in results[1] and results[2]["value"] == 9
     on_disk = [json.loads(line) for line in out.read_text().splitlines()]
     assert [r["status"] for r in on_disk] == ["ok", "error", "ok"]
-    # A recorded failure is not retried unless asked to be.
+    # A rerun retries a recorded failure (its cause may be fixed by now), unless told to keep it.
     CALLS.clear()
-    run_jobs(square, {}, jobs(2, -1, 3), out)
+    run_jobs(square, {}, jobs(2, -1, 3), out, retry_failed=False)
     assert CALLS == []
-    run_jobs(square, {}, jobs(2, -1, 3), out, retry_failed=True)
+    run_jobs(square, {}, jobs(2, -1, 3), out)
     assert CALLS == ["job1"]
+
+
+def test_a_retried_job_reads_back_as_its_latest_record(tmp_path):
+    out = tmp_path / "episodes.jsonl"
+    run_jobs(square, {}, jobs(2, -1), out)
+    later = [{"key": "job0", "x": 2}, {"key": "job1", "x": 5}]  # job1's input was fixed
+    results = run_jobs(square, {}, later, out)
+    assert [r["status"] for r in results] == ["ok", "ok"] and results[1]["value"] == 25
+    assert len(out.read_text().splitlines()) == 3  # append-only: the failure stays on disk
+    assert [(r["key"], r["status"]) for r in read_results(out)] == [("job0", "ok"), ("job1", "ok")]
+
+
+def test_ctrl_c_raises_interrupted_with_what_finished_and_resume_runs_the_rest(tmp_path):
+    out = tmp_path / "episodes.jsonl"
+
+    def stop_at_job1(config, job):
+        if job["key"] == "job1":
+            raise KeyboardInterrupt
+        return square(config, job)
+
+    with pytest.raises(Interrupted) as stop:
+        run_jobs(stop_at_job1, {}, jobs(2, 3, 4), out)
+    assert stop.value.total == 3 and [r["key"] for r in stop.value.results] == ["job0"]
+    assert [r["key"] for r in read_results(out)] == ["job0"]
+    CALLS.clear()
+    results = run_jobs(square, {}, jobs(2, 3, 4), out)
+    assert CALLS == ["job1", "job2"] and [r["value"] for r in results] == [4, 9, 16]
 
 
 def test_unknown_backend_is_one_clear_error(tmp_path):
@@ -104,7 +131,8 @@ def metric_fields(results):
 def test_process_backend_gives_the_serial_results(tmp_path, tiny_episodes):
     config, job_list = tiny_episodes
     serial = run_jobs(episode_job, config, job_list, tmp_path / "serial.jsonl")
-    process = run_jobs(episode_job, config, job_list, tmp_path / "process.jsonl", backend="process", workers=2)
+    process = run_jobs(episode_job, config, job_list, tmp_path / "process.jsonl", backend="process",
+                       workers=2)
     assert [r["status"] for r in serial] == ["ok", "ok"], [r.get("error") for r in serial]
     assert serial[0]["snapshots"]["12"]["coverage_m2"] > 0
     assert metric_fields(process) == metric_fields(serial)

@@ -28,7 +28,7 @@ def frames(two_rooms):
 def fuse_all(cfg, frames, poses) -> Mapper:
     """A mapper that recorded and fused each (depth, _) of `frames` at the matching pose of `poses`."""
     mapper = Mapper(cfg, record=True)
-    for step, ((depth, _), pose) in enumerate(zip(frames, poses)):
+    for step, ((depth, _), pose) in enumerate(zip(frames, poses, strict=True)):
         mapper.integrate(step, depth, pose)
     return mapper
 
@@ -80,7 +80,8 @@ def test_slam_agent_records_every_frame_and_rebuilds_its_maps_on_demand(two_room
                            "noise.actuation=true", "noise.odometry=true")
     agent = Agent(cfg, "explore", ensemble=two_rooms.ensemble(cfg))
     r = run_episode(cfg, "explore", two_rooms.explore_episode(), env=two_rooms.env(cfg), agent=agent)
-    assert len(agent.mapper.anchors) == r["steps"] and agent.mapper.anchors.predictions  # every frame, some keyframes
+    # Every frame is recorded, and some keyframes' predictions.
+    assert len(agent.mapper.anchors) == r["steps"] and agent.mapper.anchors.predictions
     assert r["reanchors"] == agent.mapper.anchors.replays and np.isfinite(r["ate_final"])
     trajectory = agent.corrected_trajectory()
     assert trajectory.shape == (r["steps"], 3) == np.array(agent.trajectory).shape

@@ -1,4 +1,7 @@
-"""Ground projection against depth ray-cast from a small Open3D box scene (camera as in docs/architecture.md)."""
+"""Ground projection against depth ray-cast from a small Open3D box scene.
+
+The camera is mounted as in docs/architecture.md.
+"""
 
 import numpy as np
 import open3d as o3d

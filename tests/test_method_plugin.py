@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from upen_pipeline.cli import run as run_cli
+from upen_pipeline.policies import registry
 from upen_pipeline.policies.plan import Plan
 from upen_pipeline.policies.policy import Chain, Policy
-from upen_pipeline.policies import registry
 from upen_pipeline.policies.registry import Method, get_method, method_names, register
 
 
@@ -37,8 +37,10 @@ def test_a_method_registered_from_a_test_runs_from_the_cli(tmp_path, always_east
     assert "always-east" in method_names("explore") and "always-east" not in method_names("pointnav")
     assert get_method("always-east").label == "East"
     out = tmp_path / "run"
-    code = run_cli.main(["--task", "explore", "--method", "always-east", "--scenes", "test:0", "--episodes", "1",
-                         "--steps", "40", "--out", str(out), "--set", "sensor.width=64", "--set", "sensor.height=64"])
+    code = run_cli.main([
+        "--task", "explore", "--method", "always-east", "--scenes", "test:0", "--episodes", "1",
+        "--steps", "40", "--out", str(out), "--set", "sensor.width=64", "--set", "sensor.height=64",
+    ])
     assert code == 0
     (result,) = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
     assert result["status"] == "ok" and result["method"] == "always-east"
@@ -46,7 +48,9 @@ def test_a_method_registered_from_a_test_runs_from_the_cli(tmp_path, always_east
 
 
 def test_an_unknown_method_is_a_one_line_error(capsys):
-    code = run_cli.main(["--task", "explore", "--set", "policy.method=nope", "--episodes", "1", "--steps", "5"])
+    code = run_cli.main(
+        ["--task", "explore", "--set", "policy.method=nope", "--episodes", "1", "--steps", "5"]
+    )
     assert code == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "unknown policy.method 'nope'" in err and "upen" in err

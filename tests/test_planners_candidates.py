@@ -56,7 +56,7 @@ def test_paths_go_through_the_door_and_stay_free(door_space):
         _assert_valid_path(door_space, c.path)
         assert np.linalg.norm(c.path[-1] - [8.0, 2.0]) <= 0.1 + 1e-9
         assert c.length == pytest.approx(path_length(c.path))
-        dense = np.vstack([np.linspace(a, b, 50) for a, b in zip(c.path[:-1], c.path[1:])])
+        dense = np.vstack([np.linspace(a, b, 50) for a, b in zip(c.path[:-1], c.path[1:], strict=True)])
         in_wall = (dense[:, 0] > 4.9) & (dense[:, 0] < 5.1)
         assert in_wall.any() and (dense[in_wall, 1] > DOOR[0]).all() and (dense[in_wall, 1] < DOOR[1]).all()
 
@@ -74,8 +74,9 @@ def test_same_seed_same_paths(room_space):
     a = paths_to_goal(room_space, (1.0, 1.0), (9.0, 9.0), k=5, seed=11)
     b = paths_to_goal(room_space, (1.0, 1.0), (9.0, 9.0), k=5, seed=11)
     c = paths_to_goal(room_space, (1.0, 1.0), (9.0, 9.0), k=5, seed=12)
-    assert all(np.array_equal(x.path, y.path) for x, y in zip(a, b))
-    assert not all(np.array_equal(x.path, y.path) for x, y in zip(a, c))
+    assert all(np.array_equal(x.path, y.path) for x, y in zip(a, b, strict=True))
+    # Another seed may find a different number of paths: compare the common prefix.
+    assert not all(np.array_equal(x.path, y.path) for x, y in zip(a, c, strict=False))
 
 
 def test_start_near_an_obstacle_is_snapped(door_space):
@@ -123,7 +124,7 @@ def test_exploration_branches_are_short_valid_and_distinct(room_space):
 def test_exploration_branches_respect_walls_and_seeds(door_space):
     a = exploration_branches(door_space, (4.5, 3.0), k=10, max_length=2.5, seed=5)
     b = exploration_branches(door_space, (4.5, 3.0), k=10, max_length=2.5, seed=5)
-    assert len(a) == 10 and all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert len(a) == 10 and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     for branch in a:
         _assert_valid_path(door_space, branch)
         assert (branch[:, 0] < 4.9).all()  # the door is 3 m away: nothing reaches the far side
@@ -168,7 +169,10 @@ def test_objective_support():
 
 def test_unusable_objective_is_dropped_with_one_warning(door_space):
     registry._warned_objective.discard("RRTConnect")
-    factory = lambda si: risk_length_objective(si, np.zeros((N, N)), (0.0, 0.0), RES)
+
+    def factory(si):
+        return risk_length_objective(si, np.zeros((N, N)), (0.0, 0.0), RES)
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         for _ in range(2):
@@ -190,7 +194,8 @@ space = GridPlanningSpace(p, (0.0, 0.0), 0.05, 0.1)
 factory = lambda si: risk_length_objective(si, p, (0.0, 0.0), 0.05)
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
-    out = paths_to_goal(space, (1.0, 1.0), (4.0, 1.0), k=2, planner="PRM", time_limit=0.3, objective_factory=factory)
+    out = paths_to_goal(space, (1.0, 1.0), (4.0, 1.0), k=2, planner="PRM", time_limit=0.3,
+                        objective_factory=factory)
 print(json.dumps({"n": len(out), "exact": all(c.exact for c in out),
                   "warnings": [str(w.message) for w in caught]}))
 """
@@ -213,7 +218,7 @@ def test_simplified_paths_stay_valid_and_get_shorter(door_space):
     raw = paths_to_goal(door_space, (2.0, 2.0), (8.0, 2.0), k=3, seed=4)
     smooth = paths_to_goal(door_space, (2.0, 2.0), (8.0, 2.0), k=3, seed=4, simplify=True)
     assert len(smooth) == 3
-    for r, s in zip(raw, smooth):
+    for r, s in zip(raw, smooth, strict=True):
         _assert_valid_path(door_space, s.path)
         assert s.length <= r.length + 1e-9
 
@@ -221,7 +226,10 @@ def test_simplified_paths_stay_valid_and_get_shorter(door_space):
 def test_exploration_with_an_optimising_planner_and_objective(room_space):
     variance = np.zeros((N, N))
     variance[:, 100:] = 1.0  # east of the agent is uncertain
-    factory = lambda si: information_objective(si, variance, (0.0, 0.0), RES)
+
+    def factory(si):
+        return information_objective(si, variance, (0.0, 0.0), RES)
+
     branches = exploration_branches(
         room_space, (5.0, 5.0), k=10, seed=1, planner="RRTstar", iterations=600, objective_factory=factory
     )

@@ -100,7 +100,7 @@ def test_cells_are_ordered_along_the_segment():
         cells, lengths = segment_cell_lengths(a, b)
         centre_t = []
         d = b - a
-        for (r, c), length in zip(cells, lengths):
+        for (r, c), length in zip(cells, lengths, strict=True):
             if length > 1e-9:  # where the segment enters the cell (parameter t)
                 lo = max(
                     min((c - a[0]) / d[0], (c + 1 - a[0]) / d[0]),

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from upen_pipeline.geometry import GridSpec, compose
-from planners import GridPlanningSpace
+from planners import GridPlanningSpace, path_length
 from upen_pipeline.actions import Action
 from upen_pipeline.config import load_config
+from upen_pipeline.geometry import GridSpec, compose
 from upen_pipeline.policies.controller import Controller, ControllerConfig
 from upen_pipeline.policies.frontier import FrontierPolicy, frontier_clusters
 from upen_pipeline.policies.registry import get_method
@@ -52,7 +52,8 @@ def test_ucb_picks_the_safe_corridor_at_a1_zero_and_the_uncertain_one_when_a1_is
     bold, parts = ucb_scores(maps, paths, SPEC, UpenParams(a1=2.0, a2=0.5))
     assert int(np.argmin(bold)) == 1
     mu, sigma, d = parts[1]
-    assert mu == pytest.approx(0.475, abs=1e-6) and sigma > 0.4 and d == pytest.approx(paths[1].shape[0] * 0 + d)
+    assert mu == pytest.approx(0.475, abs=1e-6) and sigma > 0.4
+    assert d == pytest.approx(path_length(paths[1]) / UpenParams().length_norm)  # 5.6 m of the 25 m norm
 
 
 def test_point_goal_policy_plans_through_the_safe_corridor():
@@ -99,7 +100,8 @@ def test_exploration_scores_the_mean_not_the_sum():
 def test_exploration_without_uncertainty_returns_none():
     occ = np.full(SPEC.shape, 0.05, np.float32)
     policy = UpenExplore(UpenParams(), 0.18)
-    assert policy.explore(space(occ), np.zeros(SPEC.shape, np.float32), np.array([3.0, 3.0, 0.0]), 0, SPEC) is None
+    no_variance = np.zeros(SPEC.shape, np.float32)
+    assert policy.explore(space(occ), no_variance, np.array([3.0, 3.0, 0.0]), 0, SPEC) is None
 
 
 def test_point_goal_bad_inputs():
@@ -144,7 +146,8 @@ def drive(controller, occupied, pose, goal, steps=200):
 def test_controller_reaches_a_goal_in_an_empty_room_and_stops_within_0_2_m():
     occupied = np.zeros(SPEC.shape, bool)
     occupied[[0, -1], :] = occupied[:, [0, -1]] = True
-    pose, out = drive(Controller(SPEC, ControllerConfig()), occupied, np.array([1.0, 1.0, 0.0]), np.array([4.6, 4.1]))
+    controller = Controller(SPEC, ControllerConfig())
+    pose, out = drive(controller, occupied, np.array([1.0, 1.0, 0.0]), np.array([4.6, 4.1]))
     assert out.reached and out.action == Action.STOP
     assert np.linalg.norm(pose[:2] - [4.6, 4.1]) <= 0.2
 
@@ -185,3 +188,29 @@ def test_blocked_forward_moves_mark_a_bump_and_free_space_keeps_obstacles():
     occupied[10, :] = True
     free = free_space(occupied, 3.6, [np.array([8, 5])])
     assert free[8, 5] and not free[10, 5]  # the agent may leave its margin, never cross the wall
+
+
+def test_rrtstar_with_the_risk_objective_avoids_a_band_the_length_objective_crosses():
+    from planners import path_cells, risk_length_objective
+
+    occ = np.full(SPEC.shape, 0.02, np.float32)
+    band = np.zeros(SPEC.shape, bool)
+    band[50:70, 50:70] = True  # 1 m x 1 m of P(occupied) 0.45: valid, but risky, across the straight line
+    occ[band] = 0.45
+    members = np.repeat(occ[None], 4, axis=0)
+    start, goal = np.array([1.0, 3.0, 0.0]), np.array([5.0, 3.0])
+
+    def in_band(objective):
+        params = UpenParams(
+            candidates=1, planner="RRTstar", max_iterations=3000, time_limit=2.0, objective=objective
+        )
+        policy = UpenPointNav(params, 0.18)
+        factory = policy._objective(risk_length_objective, occ, SPEC)
+        plan = policy.choose(space(occ), members, start, goal, 7, SPEC, objective_factory=factory)
+        cells = path_cells(plan.path, SPEC.origin_xy, RES, SPEC.shape)
+        return band[cells[:, 0], cells[:, 1]].mean(), plan
+
+    crossing, _ = in_band("length")
+    avoiding, plan = in_band("ensemble")
+    assert crossing > 0.15 and avoiding < 0.02  # the length objective goes straight through it
+    assert plan.reason == "ucb"

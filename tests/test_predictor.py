@@ -73,7 +73,8 @@ def test_grouped_members_take_their_own_inputs_and_gradients():
     assert w[w.shape[0] // 2:].abs().sum() == 0  # member 1 gets no gradient from member 0's loss
     packed.eval()  # the training pass moved the BN statistics: compare with the extracted member
     with torch.no_grad():
-        np.testing.assert_allclose(packed(torch.cat([x, other], 1))[:, 1], member(packed, 1)(other)[:, 0], atol=1e-4)
+        packed_out = packed(torch.cat([x, other], 1))[:, 1]
+        np.testing.assert_allclose(packed_out, member(packed, 1)(other)[:, 0], atol=1e-4)
 
 
 def test_member_extraction_inverts_packing():
@@ -198,7 +199,9 @@ def test_load_ensemble_from_config_path(saved):
     cfg = load_config(overrides=[f"predictor.weights={path}", "predictor.members=2", "predictor.threads=1"])
     ens = load_ensemble(cfg)
     assert ens.members == 2 and ens.predict(_crop()).shape == (2, 3, 160, 160)
-    cfg = load_config(overrides=[f"predictor.weights={path}", "predictor.members=2", "predictor.base_channels=32"])
+    cfg = load_config(
+        overrides=[f"predictor.weights={path}", "predictor.members=2", "predictor.base_channels=32"]
+    )
     with pytest.raises(ValueError, match="base_channels"):
         load_ensemble(cfg)
 

@@ -2,14 +2,15 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from upen_pipeline import register_envs
 from upen_pipeline.actions import Action
 from upen_pipeline.config import Config
 from upen_pipeline.geometry import between
-from upen_pipeline.sim.env import UpenEnv, register_envs
+from upen_pipeline.sim.env import UpenEnv
 from upen_pipeline.sim.episodes import ExploreEpisode, PointNavEpisode
 from upen_pipeline.sim.scene import Scene
 
-SMALL = {"width": 32, "height": 24}
+SMALL = {"width": 32, "height": 32}
 
 
 def room_scene(w=6.0, d=4.0, t=0.1, h=2.5):
@@ -33,13 +34,13 @@ def make(task="pointnav", max_steps=None, **noise):
 def test_reset_and_step_shapes():
     env = make()
     obs, info = env.reset(seed=0, options={"episode": NAV})
-    assert set(obs) == {"depth", "odometry", "pointgoal"} and info == {"collided": False}
-    assert obs["depth"].shape == (24, 32, 1) and obs["depth"].dtype == np.float32
+    assert set(obs) == {"depth", "odometry", "pointgoal", "gps", "compass"} and info == {"collided": False}
+    assert obs["depth"].shape == (32, 32, 1) and obs["depth"].dtype == np.float32
     assert env.observation_space.contains(obs)
     assert not obs["odometry"].any()
     # facing +y from (1, 1): the goal (1, 3) is 2 m straight ahead in the start frame
     np.testing.assert_allclose(obs["pointgoal"], [2.0, 0.0], atol=1e-6)
-    assert 0.0 < obs["depth"][12, 16, 0] <= 3.0 + 1e-3  # the far wall is 3 m ahead
+    assert 0.0 < obs["depth"][16, 16, 0] <= 3.0 + 1e-3  # the far wall is 3 m ahead
     obs, reward, terminated, truncated, info = env.step(Action.MOVE_FORWARD)
     assert env.observation_space.contains(obs) and set(info) == {"collided"}
     np.testing.assert_allclose(obs["odometry"], [0.25, 0.0, 0.0], atol=1e-6)
@@ -61,10 +62,11 @@ def test_true_pose_is_only_in_ground_truth():
         out = [obs] + [env.step(a)[0] for a in (1, 1, 2, 1)]
         runs.append((out, env.ground_truth()))
     (a, truth_a), (b, truth_b) = runs
-    assert all(set(o) == {"depth", "odometry"} for o in a)
+    assert all(set(o) == {"depth", "odometry", "gps", "compass"} for o in a)
     for oa, ob in zip(a, b, strict=True):
         np.testing.assert_allclose(oa["depth"], ob["depth"], atol=1e-4)
         np.testing.assert_array_equal(oa["odometry"], ob["odometry"])
+        np.testing.assert_allclose(oa["gps"], ob["gps"], atol=1e-5)  # the start frame, not the world
     np.testing.assert_allclose(truth_b.pose - truth_a.pose, [10.0, 5.0, 0.0], atol=1e-9)
     np.testing.assert_allclose(truth_a.pose[:2], [3.75, 2.0 + 0.0], atol=0.05)
     assert truth_a.trajectory.shape == (5, 3) and truth_a.path_length == pytest.approx(0.75)
@@ -153,7 +155,7 @@ def test_registered_ids_and_scene_cache():
     assert "UPEN/Explore-v0" in gym.registry and "UPEN/PointNav-v0" in gym.registry
     env = gym.make("UPEN/Explore-v0", config=Config(sensor=SMALL), scenes=SCENES)
     obs, _ = env.reset(seed=1, options={"episode": EXPLORE})
-    assert set(obs) == {"depth", "odometry"}
+    assert set(obs) == {"depth", "odometry", "gps", "compass"}
     inner = env.unwrapped
     renderer = inner._renderer
     env.reset(seed=2, options={"episode": EXPLORE})

@@ -150,8 +150,21 @@ def test_missing_and_malformed_files(tmp_path):
     with pytest.raises(ValueError, match="malformed episode"):
         load_episodes(tmp_path / "bad.json.gz")
     (tmp_path / "junk.json.gz").write_bytes(b"not gzip")
-    with pytest.raises(ValueError, match="not a readable episode file"):
+    with pytest.raises(ValueError, match="episode file '.*junk.json.gz' is damaged: not gzip data"):
         load_episodes(tmp_path / "junk.json.gz")
+    good = save_episodes([ExploreEpisode("0", "s", (1.0, 2.0, 0.0))], tmp_path / "good.json.gz").read_bytes()
+    (tmp_path / "cut.json.gz").write_bytes(good[:-12])
+    with pytest.raises(ValueError, match="cut.json.gz' is damaged: truncated"):
+        load_episodes(tmp_path / "cut.json.gz", validate=False)
+
+
+def test_duplicate_ids_and_non_finite_goals_are_rejected_on_read(tmp_path):
+    twice = [ExploreEpisode("3", "a", (1.0, 2.0, 0.0)), ExploreEpisode("3", "b", (1.0, 2.0, 0.0))]
+    with pytest.raises(ValueError, match="episode id '3' occurs more than once"):
+        read_episode_file(save_episodes(twice, tmp_path / "twice.json.gz"))
+    nan_goal = PointNavEpisode("0", "s", (0.0, 0.0, 0.0), (float("nan"), 1.0), 4.0, 1.0, 4.0, "hard")
+    with pytest.raises(ValueError, match=r"episode 0 \(s\): goal \(nan, 1.0\) and its distances must be"):
+        read_episode_file(save_episodes([nan_goal], tmp_path / "nan.json.gz"))
 
 
 def test_table_iv_stats():

@@ -7,7 +7,7 @@ from enum import Enum
 import numpy as np
 import pytest
 
-from slam import IcpConfig, SlamConfig, SlamFrontend, se2
+from slam import FrontendConfig, IcpConfig, SlamFrontend, se2
 
 FORWARD = ("MOVE_FORWARD", np.array([0.25, 0.0, 0.0]))
 LEFT = ("TURN_LEFT", np.array([0.0, 0.0, np.deg2rad(10.0)]))
@@ -46,7 +46,7 @@ ONE_DEGREE = np.deg2rad(1.0)
 
 def noisy_config(sigma_xy=0.03, sigma_yaw=ONE_DEGREE, **kw):
     sig = (sigma_xy, sigma_xy, sigma_yaw)
-    return SlamConfig(
+    return FrontendConfig(
         odometry_sigmas={a: sig for a in ("MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT", "STOP")}, **kw
     )
 
@@ -163,7 +163,7 @@ def test_both_icp_references_track_the_rendered_trajectory(box_rig, box_room, re
     expected = last_keyframe if register_to == "keyframe" else len(estimates)
     assert frontend._reference.index == expected  # what the next frame will be registered to
     with pytest.raises(ValueError, match="register_to"):
-        SlamConfig(register_to="map")
+        FrontendConfig(register_to="map")
 
 
 def test_action_names_and_bad_inputs(box_rig):
@@ -188,6 +188,6 @@ def test_action_names_and_bad_inputs(box_rig):
     with pytest.raises(ValueError, match="K"):
         SlamFrontend(np.eye(2))
     with pytest.raises(ValueError, match="odometry_sigmas"):
-        SlamConfig(default_odometry_sigmas=(0.01, 0.0, 0.01))
-    assert dataclasses.replace(SlamConfig(), voxel=0.05).voxel == 0.05
-    assert box_rig.camera_height == SlamConfig().camera_height
+        FrontendConfig(default_odometry_sigmas=(0.01, 0.0, 0.01))
+    assert dataclasses.replace(FrontendConfig(), voxel=0.05).voxel == 0.05
+    assert box_rig.camera_height == FrontendConfig().camera_height

@@ -49,26 +49,34 @@ def first_difference(a, b, path: str = "", added: set | None = None) -> str | No
     if type(a) is not type(b):
         return f"{path}: {a!r} != {b!r}"
     if isinstance(a, dict):
-        for k in sorted(set(a) | set(b)):
-            if k not in b:
-                return f"{path}.{k}: missing now"
-            if k not in a:
-                if added is not None:
-                    added.add(k)
-                continue
-            d = first_difference(a[k], b[k], f"{path}.{k}", added)
-            if d:
-                return d
-        return None
+        return _first_dict_difference(a, b, path, added)
     if isinstance(a, list):
-        if len(a) != len(b):
-            return f"{path}: {len(a)} != {len(b)} items"
-        for i, (x, y) in enumerate(zip(a, b)):
-            d = first_difference(x, y, f"{path}[{i}]", added)
-            if d:
-                return d
-        return None
+        return _first_list_difference(a, b, path, added)
     return None if a == b else f"{path}: {a!r} != {b!r}"
+
+
+def _first_dict_difference(a: dict, b: dict, path: str, added: set | None) -> str | None:
+    for k in sorted(set(a) | set(b)):
+        if k not in b:
+            return f"{path}.{k}: missing now"
+        if k not in a:
+            if added is not None:
+                added.add(k)
+            continue
+        d = first_difference(a[k], b[k], f"{path}.{k}", added)
+        if d:
+            return d
+    return None
+
+
+def _first_list_difference(a: list, b: list, path: str, added: set | None) -> str | None:
+    if len(a) != len(b):
+        return f"{path}: {len(a)} != {len(b)} items"
+    for i, (x, y) in enumerate(zip(a, b, strict=True)):
+        d = first_difference(x, y, f"{path}[{i}]", added)
+        if d:
+            return d
+    return None
 
 
 def main(argv=None) -> int:
@@ -91,7 +99,8 @@ def main(argv=None) -> int:
     if diff:
         print(f"behaviour changed: {diff}")
         return 1
-    print(f"identical: {sum(map(len, results.values()))} episodes" + (f" (new fields: {sorted(added)})" if added else ""))
+    new_fields = f" (new fields: {sorted(added)})" if added else ""
+    print(f"identical: {sum(map(len, results.values()))} episodes{new_fields}")
     return 0
 
 

@@ -62,6 +62,12 @@ class Agent:
         self.timer = StepTimer()
 
     def act(self, observations: dict, gt_pose=None) -> Action:
+        """The action for this step's observations (`depth` (H, W, 1), `odometry`, `pointgoal` for
+        point-goal; `gps` + `compass` stand in for `gt_pose` with `slam.mode=gt`).
+
+        gt_pose : the true (x, y, yaw) in the start frame, for the `gt` localization; the evaluation
+            passes it. Without it, `gt` reads the gps / compass observations.
+        """
         t = time.perf_counter()
         if self.task == "pointnav" and self.navigator.goal is None:
             self.navigator.goal = np.asarray(observations["pointgoal"], dtype=float)[:2]
@@ -90,10 +96,10 @@ class Agent:
     def _localize(self, observations: dict, depth: np.ndarray, gt_pose) -> None:
         if self.steps == 0:
             self.localization.first_frame(depth)
-            if gt_pose is not None and self.localization.name == "gt":
-                self.pose = np.asarray(gt_pose, dtype=float)
+            if self.localization.name == "gt" and (gt_pose is not None or "gps" in observations):
+                self.pose = self.localization.update(observations, depth, None, gt_pose)
             return
-        self.pose = self.localization.update(observations["odometry"], depth, self.last_action, gt_pose)
+        self.pose = self.localization.update(observations, depth, self.last_action, gt_pose)
         self.trajectory.append(self.pose.copy())
 
     # -- what the evaluation reads ---------------------------------------------------------------

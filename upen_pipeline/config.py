@@ -21,7 +21,8 @@ PACKAGED_CONFIG_DIR = Path(str(resources.files("upen_pipeline").joinpath("config
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    # allow_inf_nan=False: a NaN or infinite setting is never physically meaningful (`policy.a1=.nan`).
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
 
 
 class SceneConfig(_Section):
@@ -38,8 +39,8 @@ class SceneConfig(_Section):
 
 
 class SensorConfig(_Section):
-    width: int = Field(256, ge=8)
-    height: int = Field(256, ge=8)
+    width: int = Field(256, ge=32)  # smaller images leave too few pixels to map from
+    height: int = Field(256, ge=32)
     hfov_deg: float = Field(90.0, gt=1.0, lt=179.0)
     camera_height: float = Field(1.25, gt=0.0)
     min_depth: float = Field(0.0, ge=0.0)
@@ -47,11 +48,12 @@ class SensorConfig(_Section):
     depth_noise: bool = False
     depth_noise_sigma_at_1m: float = Field(0.01, ge=0.0)  # Redwood-style: sigma grows with depth^2
     depth_dropout: float = Field(0.01, ge=0.0, le=1.0)
+    pose_observation: bool = True  # habitat's noiseless GPS + compass observations (gps, compass)
 
 
 class RobotConfig(_Section):
-    forward_step: float = Field(0.25, gt=0.0)
-    turn_deg: float = Field(10.0, gt=0.0)
+    forward_step: float = Field(0.25, gt=0.0, le=1.0)  # m; longer steps jump through walls and doors
+    turn_deg: float = Field(10.0, gt=0.0, le=180.0)  # a turn beyond half a circle is the opposite turn
     radius: float = Field(0.18, gt=0.0)
     height: float = Field(1.5, gt=0.0)
     collision_substep: float = Field(0.01, gt=0.0)
@@ -77,6 +79,11 @@ class MappingConfig(_Section):
 
     @model_validator(mode="after")
     def _ranges(self):
+        if min(self.crop_shape) < 1:
+            raise ValueError(f"crop_shape {list(self.crop_shape)} must have sides >= 1")
+        if any(g < c for g, c in zip(self.global_shape, self.crop_shape, strict=True)):
+            raise ValueError(f"global_shape {list(self.global_shape)} must be at least crop_shape "
+                             f"{list(self.crop_shape)} on each side")
         if self.proj_min_depth >= self.proj_max_depth:
             raise ValueError("proj_min_depth must be < proj_max_depth")
         if self.obstacle_height >= self.ceiling_cut:
@@ -93,8 +100,10 @@ class PredictorConfig(_Section):
     predict_every: int = Field(1, ge=1)
     # How member maps fuse predictions: per-cell running averages ("average": the disagreement
     # survives over time) or tempered log-odds ("logodds": saturates into agreement; for comparison).
-    fusion: Literal["average", "logodds"] = "logodds"
-    memory: float = Field(20.0, ge=1.0)  # "average": at most this many predictions averaged per cell
+    fusion: Literal["average", "logodds"] = "average"
+    # "average": at most this many predictions averaged per cell; 1 keeps each member's latest
+    # prediction, which measured best (averaging more washes the members' disagreement out).
+    memory: float = Field(1.0, ge=1.0)
     prediction_weight: float = Field(0.3, gt=0.0)  # log-odds weight of one prediction (< 1: correlated)
     prediction_clamp: float = Field(3.0, gt=0.0)
     # torch threads per agent: evaluation runs one worker per core, so more threads would oversubscribe
@@ -107,13 +116,15 @@ class PlannerConfig(_Section):
     goal_bias: float = Field(0.2, ge=0.0, le=1.0)
     candidates: int = Field(10, ge=1)
     max_iterations: int = Field(2500, ge=10)
-    time_limit: float = Field(2.0, gt=0.0)  # a safety cap: the iteration bound stops solves (determinism)
+    # A safety cap (s, at most a minute per solve): the iteration bound stops solves (determinism).
+    time_limit: float = Field(2.0, gt=0.0, le=60.0)
     occupied_threshold: float = Field(0.5, gt=0.0, lt=1.0)
     window_margin: float = Field(1.5, ge=0.0)  # m planned beyond the known part of the map
     # What optimising planners (RRTstar, BITstar, FMT, ...) minimise: path length, or a cost built
     # from the ensemble's maps (exploration: information from the variance; point-goal: length plus
-    # occupancy risk). Planners that cannot take an objective plan without it and say so.
-    objective: Literal["length", "ensemble"] = "length"
+    # occupancy risk). "auto": the ensemble's cost for planners that optimise one, else length.
+    # Planners that cannot take an objective plan without it and say so in the results.
+    objective: Literal["auto", "length", "ensemble"] = "auto"
 
 
 class PolicyConfig(_Section):
@@ -288,6 +299,9 @@ def _load_with_includes(path: Path, depth: int = 0) -> dict:
     data = load_yaml(path)
     includes = data.pop("include", [])
     includes = [includes] if isinstance(includes, str) else includes
+    if not isinstance(includes, list):
+        raise ValueError(f"config file '{path}': include must be a file name or a list of file names, "  # noqa: TRY004
+                         f"got {includes!r}")
     tree: dict = {}
     for name in includes:
         tree = _merge(tree, _load_with_includes(_include_path(path, name), depth + 1))

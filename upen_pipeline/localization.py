@@ -1,17 +1,39 @@
 """Where the agent thinks it is, in its map frame (the episode's start pose is the origin).
 
-`gt`: the true pose (the noise-free setting, or an oracle); `odometry`: dead reckoning of the
-reported motion (the paper's noisy setting, done with correct agent-frame composition); `slam`:
-ICP between depth frames plus a GTSAM pose graph (slam/).
+`gt`: the true pose (the noise-free setting, or an oracle): the `gt_pose` the caller passes, else
+habitat's GPS + compass observations; `odometry`: dead reckoning of the reported motion (the paper's
+noisy setting, done with correct agent-frame composition); `slam`: ICP between depth frames plus a
+GTSAM pose graph (slam/). Every `update` takes the step's observations (a mapping of arrays).
 """
 
 from __future__ import annotations
+
+from collections.abc import Mapping
 
 import numpy as np
 
 from upen_pipeline.camera import intrinsics
 from upen_pipeline.config import Config
-from upen_pipeline.geometry import compose
+from upen_pipeline.geometry import compose, wrap_angle
+
+
+def pose_from_observations(observations: Mapping) -> np.ndarray:
+    """(x, y, yaw) from habitat's `gps` (x, y in the start frame) and `compass` (heading vs the start)."""
+    for key, size in (("gps", 2), ("compass", 1)):
+        if key not in observations:
+            raise ValueError(f"slam.mode 'gt' needs gt_pose or the '{key}' observation "
+                             "(sensor.pose_observation)")
+        if np.size(observations[key]) != size:
+            raise ValueError(f"observation '{key}' must hold {size} number(s), got shape "
+                             f"{np.shape(observations[key])}")
+    x, y = np.asarray(observations["gps"], dtype=float).reshape(2)
+    return np.array([x, y, wrap_angle(float(np.asarray(observations["compass"]).reshape(1)[0]))])
+
+
+def reported_odometry(observations: Mapping) -> np.ndarray:
+    if "odometry" not in observations:
+        raise ValueError("observations have no 'odometry' (the reported motion of the last action)")
+    return np.asarray(observations["odometry"], dtype=float)
 
 
 class GroundTruthPose:
@@ -24,10 +46,12 @@ class GroundTruthPose:
     def first_frame(self, depth) -> None:
         """The depth seen at the start pose (SLAM registers the next frame against it)."""
 
-    def update(self, odometry, depth, action, gt_pose) -> np.ndarray:
+    def update(self, observations: Mapping, depth, action, gt_pose=None) -> np.ndarray:
+        """`gt_pose` when given (the evaluation passes it), else the gps + compass observations."""
         if gt_pose is None:
-            raise ValueError("slam.mode 'gt' needs the true pose from the environment each step")
-        self.pose = np.asarray(gt_pose, dtype=float)
+            self.pose = pose_from_observations(observations)
+        else:
+            self.pose = np.asarray(gt_pose, dtype=float)
         return self.pose
 
 
@@ -41,8 +65,8 @@ class DeadReckoning:
     def first_frame(self, depth) -> None:
         """Dead reckoning has no use for depth."""
 
-    def update(self, odometry, depth, action, gt_pose) -> np.ndarray:
-        self.pose = compose(self.pose, odometry)
+    def update(self, observations: Mapping, depth, action, gt_pose=None) -> np.ndarray:
+        self.pose = compose(self.pose, reported_odometry(observations))
         return self.pose
 
 
@@ -66,8 +90,8 @@ class SlamPose:
     def first_frame(self, depth) -> None:
         self.frontend.reset(np.zeros(3), depth)
 
-    def update(self, odometry, depth, action, gt_pose) -> np.ndarray:
-        self.last = self.frontend.step(np.asarray(odometry, dtype=float), depth, action)
+    def update(self, observations: Mapping, depth, action, gt_pose=None) -> np.ndarray:
+        self.last = self.frontend.step(reported_odometry(observations), depth, action)
         self.pose = np.asarray(self.last.pose, dtype=float)
         return self.pose
 
@@ -87,10 +111,10 @@ def slam_config(config: Config):
     """The slam/ library's parameters from the pipeline config (slam/ never reads our config)."""
     from dataclasses import replace
 
-    from slam import IcpConfig, SlamConfig
+    from slam import FrontendConfig, IcpConfig
 
     c = config.slam
-    return SlamConfig(
+    return FrontendConfig(
         camera_height=config.sensor.camera_height,
         max_depth=min(6.0, config.sensor.max_depth),
         voxel=c.voxel,

@@ -15,7 +15,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.colors import ListedColormap
+from matplotlib import patheffects
+from matplotlib.colors import ListedColormap, PowerNorm
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
 from upen_pipeline.camera import world_from_camera
 from upen_pipeline.config import Config
@@ -23,7 +26,25 @@ from upen_pipeline.geometry import GridSpec, between
 from upen_pipeline.map_classes import FREE
 from upen_pipeline.mapping.grid import resample_to
 
-CLASS_COLOURS = ListedColormap(["#d9d9d9", "#303030", "#ffffff"])  # unknown, occupied, free
+UNKNOWN_GREY = "#d9d9d9"  # never observed nor predicted, in every panel
+CLASS_COLOURS = ListedColormap([UNKNOWN_GREY, "#303030", "#ffffff"])  # unknown, occupied, free
+# Member variance of P(occupied) is drawn on a fixed 0..VARIANCE_MAX scale so figures compare; 0.25 is
+# the variance of members split evenly between 0 and 1 (the unbiased estimate can exceed it: clipped).
+# The scale is a square root (colour linear in the standard deviation): most predicted cells hold
+# variances of 0.001-0.04, which a linear 0..0.25 scale would paint all black.
+VARIANCE_MAX = 0.25
+STYLE = {  # what every panel draws, and the legend under the figure
+    "true": {"color": "#d62728", "lw": 1.6, "ls": "-", "label": "trajectory (true)"},
+    "estimate": {"color": "#17becf", "lw": 1.2, "ls": "--", "label": "trajectory (estimated)"},
+    "candidates": {"color": "#b0b0b0", "lw": 0.7, "ls": "-", "label": "candidate paths"},
+    "path": {"color": "#ff7f0e", "lw": 2.0, "ls": "-", "label": "chosen path"},
+    "stg": {"color": "#ff7f0e", "marker": "*", "ms": 13, "ls": "none", "mec": "black", "mew": 0.6,
+            "label": "short-term goal"},
+    "goal": {"color": "#e377c2", "marker": "X", "ms": 10, "ls": "none", "mec": "black", "mew": 0.6,
+             "label": "goal"},
+    "agent": {"color": "#17becf", "marker": "o", "ms": 6, "ls": "none", "mec": "black", "mew": 0.6,
+              "label": "agent (estimated pose)"},
+}
 
 
 def _extent(spec, rows: slice, cols: slice):
@@ -42,48 +63,91 @@ def _view(known: np.ndarray, margin: int = 20) -> tuple[slice, slice]:
             slice(max(cols.min() - margin, 0), cols.max() + margin + 1))
 
 
+def _agent_layers(agent, window):
+    """Belief P(occupied) and member variance over `window`, masked where nothing is known (variance
+    None without an ensemble of at least two members)."""
+    mapper = agent.mapper
+    known = mapper.observed.observed[window]
+    maps = mapper.maps
+    if maps is None:
+        belief, variance = mapper.observed.probabilities(window)[1], None
+    else:
+        known = known | maps.predicted[window]
+        if maps.members > 1:
+            mean, variance = maps.mean_and_variance(window)
+            belief = mean[1]
+        else:
+            belief, variance = maps.mean(window)[1], None
+    masked = [None if layer is None else np.ma.masked_array(layer, ~known) for layer in (belief, variance)]
+    return masked[0], masked[1]
+
+
+def _colour_map(name: str):
+    return matplotlib.colormaps[name].with_extremes(bad=UNKNOWN_GREY)
+
+
 def render_panels(agent, truth, title: str = ""):
-    """A matplotlib figure with four panels; the caller saves or rasterises it."""
+    """A matplotlib figure with four panels on one extent; the caller saves or rasterises it."""
     spec = agent.spec
     gt_local = resample_to(truth.gt_map, truth.spec, spec, between(truth.start_pose, np.zeros(3)))
     rows, cols = _view(gt_local > 0)
     ext = _extent(spec, rows, cols)
-    observed = agent.mapper.observed.classes()[rows, cols]
-    if agent.mapper.maps is not None:
-        mean, variance = agent.mapper.maps.mean_and_variance((rows, cols))
-        belief, uncertainty = mean[1], variance
+    belief, variance = _agent_layers(agent, (rows, cols))
+    fig, axes = plt.subplots(1, 4, figsize=(17, 5.2), constrained_layout=True)
+    ax_gt, ax_observed, ax_belief, ax_variance = axes
+    show = {"origin": "lower", "extent": ext, "interpolation": "nearest"}
+    classes = {"cmap": CLASS_COLOURS, "vmin": 0, "vmax": 2, **show}
+    ax_gt.imshow(gt_local[rows, cols], **classes)
+    ax_observed.imshow(agent.mapper.observed.classes((rows, cols)), **classes)
+    image = ax_belief.imshow(belief, cmap=_colour_map("viridis"), vmin=0.0, vmax=1.0, **show)
+    fig.colorbar(image, ax=ax_belief, shrink=0.8, label="P(occupied)")
+    if variance is not None:
+        norm = PowerNorm(0.5, vmin=0.0, vmax=VARIANCE_MAX)
+        image = ax_variance.imshow(variance, cmap=_colour_map("magma"), norm=norm, **show)
+        fig.colorbar(image, ax=ax_variance, shrink=0.8, extend="max", label="variance of P(occupied)")
     else:
-        belief, uncertainty = agent.mapper.observed.probabilities((rows, cols))[1], None
-    est = np.array(agent.trajectory)
-    true = np.array([between(truth.start_pose, p) for p in truth.trajectory])
-    fig, axes = plt.subplots(1, 4, figsize=(16, 4.4), constrained_layout=True)
-    panels = [("ground truth", gt_local[rows, cols], CLASS_COLOURS, (0, 2)),
-              ("observed map", observed, CLASS_COLOURS, (0, 2)),
-              ("belief P(occupied)", belief, "viridis", (0, 1)),
-              ("uncertainty (member variance)" if uncertainty is not None else "no ensemble",
-               uncertainty if uncertainty is not None else np.zeros_like(belief), "magma", None)]
-    for ax, (name, image, cmap, limits) in zip(axes, panels, strict=True):
-        kwargs = {"vmin": limits[0], "vmax": limits[1]} if limits else {}
-        ax.imshow(image, origin="lower", extent=ext, cmap=cmap, interpolation="nearest", **kwargs)
-        ax.plot(true[:, 0], true[:, 1], "-", color="#1f77b4", lw=1.2, label="true")
-        ax.plot(est[:, 0], est[:, 1], "--", color="#ff7f0e", lw=1.0, label="estimate")
-        ax.plot(*est[-1, :2], "o", color="#ff7f0e", ms=4)
+        ax_variance.imshow(np.ma.masked_all(belief.shape), cmap=_colour_map("magma"), **show)
+    names = ["ground truth", "observed map",
+             "belief (ensemble mean)" if agent.mapper.maps is not None else "belief (observations only)",
+             "uncertainty (member variance)" if variance is not None else "uncertainty: no ensemble"]
+    for ax, name in zip(axes, names, strict=True):
+        _draw_overlays(ax, agent, truth, with_plan=ax in (ax_belief, ax_variance))
         ax.set_title(name, fontsize=10)
-        ax.set_xticks([]), ax.set_yticks([])
-    plan = agent.plan
-    if plan is not None:
-        for ax in axes[2:]:
-            for c in plan.candidates:
-                ax.plot(c[:, 0], c[:, 1], "-", color="#aaaaaa", lw=0.7)
-            ax.plot(plan.path[:, 0], plan.path[:, 1], "-", color="#2ca02c", lw=1.6)
-            ax.plot(*plan.stg, "*", color="#2ca02c", ms=9)
-    if agent.goal is not None:
-        for ax in axes:
-            ax.plot(*agent.goal, "X", color="#d62728", ms=8)
-    axes[0].legend(loc="lower left", fontsize=7)
+        ax.set(xlim=ext[:2], ylim=ext[2:], xticks=[], yticks=[], aspect="equal")  # paths never stretch it
+    _legend(fig, agent)
     if title:
         fig.suptitle(title, fontsize=11)
     return fig
+
+
+def _draw_overlays(ax, agent, truth, with_plan: bool) -> None:
+    outline = [patheffects.withStroke(linewidth=3.0, foreground="white", alpha=0.7)]
+    plan = agent.plan
+    if with_plan and plan is not None:
+        for c in plan.candidates:
+            ax.plot(c[:, 0], c[:, 1], **_line("candidates"))
+        ax.plot(plan.path[:, 0], plan.path[:, 1], path_effects=outline, **_line("path"))
+        ax.plot(*plan.stg, **_line("stg"))
+    true = np.array([between(truth.start_pose, p) for p in truth.trajectory])
+    est = np.array(agent.trajectory)
+    ax.plot(true[:, 0], true[:, 1], path_effects=outline, **_line("true"))
+    ax.plot(est[:, 0], est[:, 1], **_line("estimate"))
+    ax.plot(*est[-1, :2], **_line("agent"))
+    if agent.goal is not None:
+        ax.plot(*agent.goal, **_line("goal"))
+
+
+def _line(kind: str) -> dict:
+    return {k: v for k, v in STYLE[kind].items() if k != "label"}
+
+
+def _legend(fig, agent) -> None:
+    kinds = ["true", "estimate", "agent", "candidates", "path", "stg"]
+    kinds += ["goal"] if agent.goal is not None else []
+    handles = [Line2D([], [], **STYLE[k]) for k in kinds]
+    handles += [Patch(facecolor=c, edgecolor="#808080", label=n) for c, n in
+                zip(CLASS_COLOURS.colors, ("unknown", "occupied", "free"), strict=True)]
+    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8, frameon=False)
 
 
 def episode_figure(agent, truth, path: str) -> str:

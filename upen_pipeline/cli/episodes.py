@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from upen_pipeline.config import load_config
+from upen_pipeline.eval.run_dir import ensure_directory
 from upen_pipeline.sim.catalog import resolve_scenes
 from upen_pipeline.sim.episodes import (
     EPISODE_SETS,
@@ -32,7 +34,18 @@ def format_table_iv(name: str, stats: dict) -> str:
     return f"{head}\n{row}"
 
 
+def _output_file(text: str) -> Path:
+    """--out as a file path whose folder exists (created here, before any episode is generated)."""
+    path = Path(text)
+    if path.is_dir():
+        raise ValueError(f"--out '{path}' is a directory; name the episode file, e.g. "
+                         f"'{path / 'episodes.json.gz'}'")
+    ensure_directory(path.parent, "--out folder")
+    return path
+
+
 def _generate(args) -> int:
+    out = _output_file(args.out)
     config = load_config(args.config, args.override)
     names = resolve_scenes(args.split, count=args.scenes)
     episodes, found = generate_episodes(names, args.set, args.per_scene, seed=args.seed, config=config)
@@ -41,7 +54,7 @@ def _generate(args) -> int:
             print(f"scene {name}: only {n}/{args.per_scene} '{args.set}' episodes "
                   "(rejection budget exhausted)")
     path = save_episodes(
-        episodes, args.out, goal_radius=config.policy.success_radius,
+        episodes, out, goal_radius=config.policy.success_radius,
         episode_set=args.set, split=args.split, seed=args.seed, scenes=names,
     )
     print(f"wrote {len(episodes)} episodes to {path}")

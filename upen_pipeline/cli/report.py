@@ -48,7 +48,12 @@ def main(argv: list[str] | None = None) -> int:
     for t in tables:
         print(t.markdown())
     if args.out:
-        md, js = report.write_report(args.out, "Runs compared", tables, runs, f"{COMMAND} {shlex.join(argv)}")
+        try:
+            command = f"{COMMAND} {shlex.join(argv)}"
+            md, js = report.write_report(args.out, "Runs compared", tables, runs, command)
+        except OSError as e:
+            print(f"error: --out '{args.out}' cannot be written: {e.strerror or e}", file=sys.stderr)
+            return 2
         print(f"written {md} and {js}", file=sys.stderr)
     return 0
 

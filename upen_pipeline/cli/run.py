@@ -3,8 +3,10 @@
     upen-run --task explore --method upen --scenes test --episodes 5 --steps 500
     upen-run --task pointnav --method upen-greedy --planner BITstar --set noise.odometry=true
 
-Writes DIR/episodes.jsonl (one line per finished episode; rerunning resumes), DIR/summary.json
-and DIR/config.yaml. Exit status 1 if any episode failed, 2 on bad input.
+Writes DIR/episodes.jsonl (one line per finished episode; rerunning resumes and retries failed
+episodes), DIR/summary.json, DIR/config.yaml and DIR/run.json. A DIR that holds another run (other
+settings, task or episodes) is refused; --overwrite moves it aside to DIR.old-N/. Exit status 1 if
+any episode failed, 2 on bad input, 130 on Ctrl-C (what finished is kept: rerun to resume).
 """
 
 from __future__ import annotations
@@ -12,15 +14,19 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+from pathlib import Path
 
 from upen_pipeline.config import Config, config_names
 from upen_pipeline.eval.run_dir import (
+    check_run_dir,
+    ensure_directory,
     generate_run_episodes,
     load_run_episodes,
     run_config,
     run_overrides,
     run_settings,
 )
+from upen_pipeline.eval.runner import Interrupted
 from upen_pipeline.eval.summary import format_summary, summarize
 from upen_pipeline.policies.registry import TASKS, method_names
 
@@ -50,7 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ray-address", default=None)
     p.add_argument("--viz", action="store_true", help="a PNG of the final maps per episode")
     p.add_argument("--video", action="store_true", help="an episode GIF of the map panels over time")
-    p.add_argument("--retry-failed", action="store_true", help="rerun episodes recorded as failed")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start afresh: move what DIR holds aside to DIR.old-N/ (nothing is deleted)")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="accepted for older command lines: failed episodes are always retried now")
     return p
 
 
@@ -64,21 +73,38 @@ def configure(args: argparse.Namespace) -> Config:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
-    command = f"{COMMAND} {shlex.join(argv)}"
+    # The recorded command resumes the run: without --overwrite, which would move the results aside.
+    command = f"{COMMAND} {shlex.join(a for a in argv if a != '--overwrite')}"
     try:
-        cfg = configure(args)
-        episodes = (load_run_episodes(cfg, args.episode_file, args.episodes) if args.episode_file
-                    else generate_run_episodes(cfg, args.per_scene))
-        results = run_config(cfg, episodes, cfg.eval.out, viz=args.viz, video=args.video,
-                             retry_failed=args.retry_failed, ray_address=args.ray_address, command=command)
+        cfg, results = _run(args, command)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except Interrupted as stop:
+        again = "rerun without --overwrite" if args.overwrite else "rerun the same command"
+        print(f"interrupted: {len(stop.results)} of {stop.total} episodes finished; {again} to resume",
+              file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print("interrupted before any episode ran", file=sys.stderr)
+        return 130
     print(format_summary(summarize(results, cfg, command)))
     failed = [r for r in results if r.get("status") != "ok"]
     for r in failed:
         print(f"episode {r['key']} failed: {r.get('error')}", file=sys.stderr)
     return 1 if failed else 0
+
+
+def _run(args: argparse.Namespace, command: str) -> tuple[Config, list[dict]]:
+    cfg = configure(args)
+    out = ensure_directory(Path(cfg.eval.out), "--out")
+    if not args.overwrite:  # refuse another run's directory before spending time on its episodes
+        check_run_dir(out, cfg)
+    episodes = (load_run_episodes(cfg, args.episode_file, args.episodes) if args.episode_file
+                else generate_run_episodes(cfg, args.per_scene))
+    results = run_config(cfg, episodes, out, viz=args.viz, video=args.video, ray_address=args.ray_address,
+                         command=command, overwrite=args.overwrite)
+    return cfg, results
 
 
 if __name__ == "__main__":

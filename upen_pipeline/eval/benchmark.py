@@ -24,7 +24,7 @@ import numpy as np
 from upen_pipeline.agent import Agent
 from upen_pipeline.config import Config
 from upen_pipeline.geometry import between
-from upen_pipeline.policies.registry import get_method
+from upen_pipeline.policies.registry import get_method, make_policy
 from upen_pipeline.sim.catalog import load_scene, resolve_scenes
 from upen_pipeline.sim.env import UpenEnv
 from upen_pipeline.sim.episodes import generate_scene_episodes
@@ -33,12 +33,16 @@ from upen_pipeline.sim.geodesic import SceneGeometry
 SECTIONS = ("sim", "mapping", "planning", "slam", "episode")
 
 # Targets (ms): (section, measurement key, statistic compared, target).
+OBJECTIVE_PLANNER = "RRTstar"  # the optimising planner the objective's cost is measured with
+
 TARGETS = (
     ("depth frame", "sim", "render_ms", "median", 5.0),
     ("scene generation per scene", "sim", "scene_generation_ms", "median", 1000.0),
     ("ensemble inference (one crop)", "mapping", "inference_ms", "median", 15.0),
     ("mapping update excl. inference", "mapping", "mapping_update_ms", "median", 25.0),
     ("replanning call", "planning", "upen_plan_ms", "median", 100.0),
+    ("replanning call, RRTstar + ensemble objective", "planning", "RRTstar_ensemble_plan_ms", "median",
+     150.0),
     ("SLAM per step", "slam", "slam_ms", "median", 15.0),
     ("UPEN explore step, noise-free", "episode", "agent_step_ms", "mean", 40.0),
     ("UPEN explore step, with slam", "slam", "agent_step_ms", "mean", 60.0),
@@ -246,7 +250,7 @@ def bench_planning(config: Config, ensemble, repeats: int, warm_steps: int) -> d
     nav, pose = agent.navigator, agent.pose
     upen = stats(_timed(lambda: nav.plan_with(nav.policy, agent.mapper, pose), repeats))
     fbe = stats(_timed(lambda: nav.plan_with(nav.policy.escape, agent.mapper, pose), repeats))
-    return {
+    out = {
         "warm_steps": warm_steps,
         "candidates": config.planner.candidates,
         "planner": config.planner.name,
@@ -255,6 +259,16 @@ def bench_planning(config: Config, ensemble, repeats: int, warm_steps: int) -> d
         "fbe_plan_ms": fbe,
         "upen_vs_fbe": _ratio(upen, fbe),
     }
+    # An optimising planner on the same map, driven by the ensemble's objective and by length alone.
+    for objective in ("ensemble", "length"):
+        variant = config.model_copy(deep=True)
+        variant.planner.name, variant.planner.objective = OBJECTIVE_PLANNER, objective
+        policy = make_policy(variant, "explore")
+        out[f"{OBJECTIVE_PLANNER}_{objective}_plan_ms"] = stats(
+            _timed(lambda policy=policy: nav.plan_with(policy, agent.mapper, pose), repeats))
+    out["objective_vs_length"] = _ratio(out[f"{OBJECTIVE_PLANNER}_ensemble_plan_ms"],
+                                        out[f"{OBJECTIVE_PLANNER}_length_plan_ms"])
+    return out
 
 
 def noisy_config(config: Config) -> Config:

@@ -58,8 +58,8 @@ def map_snapshot(agent: Agent, truth: GroundTruth, reference: np.ndarray) -> dic
     return out
 
 
-def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None = None, agent: Agent | None = None,
-                on_step=None) -> dict:
+def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None = None,
+                agent: Agent | None = None, on_step=None) -> dict:
     """Run one episode; returns a flat dict of metrics (and a `snapshots` dict per snapshot step)."""
     env = env or UpenEnv(config, task)
     agent = agent or Agent(config, task)

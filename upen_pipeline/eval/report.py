@@ -10,7 +10,9 @@ that was killed half-way still reports what it finished:
 
 Methods are rows, labelled as the method registry labels them, in a given order (the suite passes the
 paper's) or else baselines first and methods that predict last; settings (noise-free, noisy with
-odometry / slam poses) or episode sets are column groups, as the paper lays Tables I-III out.
+odometry / slam poses) or episode sets are column groups, as the paper lays Tables I-III out. The
+runs of one row may differ only in what picks their columns: runs of one method whose configs differ
+in any other setting that changes results (seed, steps, a1, ...) are refused, not shown as one row.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from upen_pipeline.config import Config, load_yaml
+from upen_pipeline.eval.run_dir import first_difference, flatten_config
 from upen_pipeline.eval.runner import read_results
 from upen_pipeline.eval.summary import fmt, mean_ci
 from upen_pipeline.policies.registry import Method, get_method, method_names
@@ -217,6 +220,21 @@ def _setting_rank(setting: str) -> tuple:
     return (setting.startswith("noise-free"), "slam" in setting, setting)
 
 
+# What may differ between the runs of one row: the keys that name the row, and (prefixes of) the keys
+# that pick a run's column group: the setting (noise, pose source), Table III also the episode set.
+ROW_KEYS = ("policy.method", "planner.name")
+SETTING_KEYS = ("noise.", "slam.", "sensor.depth_noise", "sensor.depth_dropout")
+
+
+def _check_row(first: Run, run: Run, column_keys: Sequence[str]) -> None:
+    """One row compares settings of one method: `run` may differ from `first` only in `column_keys`."""
+    a, b = flatten_config(first.config), flatten_config(run.config)
+    key = first_difference(a, b, (*ROW_KEYS, *column_keys))
+    if key is not None:
+        raise ValueError(f"row '{run.row_label}' would mix runs of different settings: '{first.path}' has "
+                         f"{key}={a.get(key, '(not set)')}, '{run.path}' has {key}={b.get(key, '(not set)')}")
+
+
 def grouped_table(
     key: str,
     title: str,
@@ -226,9 +244,11 @@ def grouped_table(
     group_rank=lambda g: g,
     snapshot: int | None = None,
     order: Sequence[str] = (),
+    column_keys: Sequence[str] = SETTING_KEYS,
 ) -> Table:
     """Methods as rows (`order` first, see `_method_rank`), `group_of(run)` as column groups, one column
-    per metric and group."""
+    per metric and group. Runs of one row whose configs differ in more than `column_keys` (dotted key
+    prefixes) and the keys that never change results are a ValueError naming the first such key."""
     groups = sorted({group_of(r) for r in runs}, key=group_rank)
     columns, where = [], {}
     for g in groups:
@@ -243,7 +263,9 @@ def grouped_table(
             where[(g, m.label)] = name
     table = Table(key, title, columns)
     by_row: dict[str, Row] = {}
+    first_of_row: dict[str, Run] = {}
     for run in sorted(runs, key=lambda r: _method_rank(r, order)):
+        _check_row(first_of_row.setdefault(run.row_label, run), run, column_keys)
         row = by_row.setdefault(run.row_label, Row(run.row_label, {}))
         g = group_of(run)
         for m in metrics:
@@ -314,7 +336,8 @@ def pointnav_table(runs: Sequence[Run], key: str = "III", title: str = "",
 
     steps = sorted({r.config["eval"]["steps"] for r in runs})
     title = title or f"Table III: point-goal navigation (T = {'/'.join(map(str, steps)) or '-'})"
-    table = grouped_table(key, title, runs, POINTNAV_METRICS, group, rank, order=order)
+    table = grouped_table(key, title, runs, POINTNAV_METRICS, group, rank, order=order,
+                          column_keys=(*SETTING_KEYS, "eval.episode_set"))
     table.notes[:0] = [LOCAL_POLICY_NOTE, DIRECT_NOTE]
     return table
 
@@ -365,15 +388,6 @@ def comparison_tables(runs: Sequence[Run]) -> list[Table]:
 # ----------------------------------------------------------------------------------------------
 # Provenance and files
 # ----------------------------------------------------------------------------------------------
-def flatten_config(tree: dict, prefix: str = "") -> dict:
-    """A nested settings tree as {dotted key: value}."""
-    out = {}
-    for k, v in tree.items():
-        name = f"{prefix}{k}"
-        out.update(flatten_config(v, name + ".") if isinstance(v, dict) else {name: v})
-    return out
-
-
 def config_changes(config: dict) -> dict:
     """Dotted keys of `config` that differ from the built-in defaults (what makes this run this run)."""
     default = flatten_config(Config().model_dump(mode="json"))

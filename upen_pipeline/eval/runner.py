@@ -1,7 +1,8 @@
 """Resumable episode runner: one JSON line per finished episode, appended and flushed as it ends.
 
-Rerunning the same command skips the episodes already in `episodes.jsonl`; an episode that raises
-is recorded with its error and the run goes on; Ctrl-C loses nothing already written. The backend
+Rerunning the same command skips the episodes already in `episodes.jsonl` and retries those recorded
+as failed; an episode that raises is recorded with its error and the run goes on; Ctrl-C loses nothing
+already written and raises `Interrupted` with what finished. The backend
 (serial, a local process pool, or Ray) changes only where episodes run, never their results: each
 episode is seeded from its own id.
 """
@@ -21,17 +22,28 @@ from tqdm import tqdm
 EpisodeFn = Callable[[dict, dict], dict]
 
 
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during `run_jobs`: the results finished so far (all of them on disk), in job order."""
+
+    def __init__(self, results: list[dict], total: int):
+        super().__init__(f"interrupted: {len(results)} of {total} jobs finished")
+        self.results, self.total = results, total
+
+
 def read_results(path: Path) -> list[dict]:
-    """Finished episodes of a run; a line cut short by a crash is ignored, not fatal."""
+    """Finished episodes of a run, the latest record of each key (a retried failure is recorded twice);
+    a line cut short by a crash is ignored, not fatal."""
     if not path.exists():
         return []
-    results = []
+    latest: dict = {}
     for line in path.read_text().splitlines():
         try:
-            results.append(json.loads(line))
+            record = json.loads(line)
         except json.JSONDecodeError:
             continue
-    return results
+        if isinstance(record, dict) and "key" in record:
+            latest[record["key"]] = record
+    return list(latest.values())
 
 
 def _safe_call(fn: EpisodeFn, config: dict, job: dict) -> dict:
@@ -85,12 +97,16 @@ def run_jobs(
     workers: int = 0,
     ray_address: str | None = None,
     progress_keys: Iterable[str] = (),
-    retry_failed: bool = False,
+    retry_failed: bool = True,
 ) -> list[dict]:
-    """Run every job (a dict with a unique 'key') not yet in `out_path`; returns all results in job order."""
+    """Run every job (a dict with a unique 'key') not yet in `out_path` (nor failed there, unless
+    `retry_failed` is False); returns all results in job order.
+
+    Ctrl-C raises `Interrupted` carrying the results finished so far.
+    """
     out_path.parent.mkdir(parents=True, exist_ok=True)
     _end_partial_line(out_path)
-    done = {r["key"]: r for r in read_results(out_path) if retry_failed is False or r.get("status") == "ok"}
+    done = {r["key"]: r for r in read_results(out_path) if not retry_failed or r.get("status") == "ok"}
     todo = [j for j in jobs if j["key"] not in done]
     results = list(done.values())
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="episodes", unit="ep", dynamic_ncols=True)
@@ -103,23 +119,33 @@ def run_jobs(
         bar.set_postfix(_postfix(results, progress_keys))
 
     try:
-        if backend == "serial" or not todo:
-            for job in todo:
-                record(_safe_call(fn, config, job))
-        elif backend == "process":
-            _run_process_pool(fn, config, todo, workers or os.cpu_count() or 1, record)
-        elif backend == "ray":
-            _run_ray(fn, config, todo, workers, ray_address, record)
-        else:
-            raise ValueError(f"backend '{backend}' is not one of serial, process, ray")
+        _dispatch(fn, config, todo, backend, workers, ray_address, record)
+    except KeyboardInterrupt:
+        raise Interrupted(_in_job_order(done, jobs), len(jobs)) from None
     finally:
         bar.close()
-    order = {j["key"]: i for i, j in enumerate(jobs)}
-    return sorted((done[k] for k in order if k in done), key=lambda r: order[r["key"]])
+    return _in_job_order(done, jobs)
+
+
+def _in_job_order(done: dict, jobs: list[dict]) -> list[dict]:
+    return [done[j["key"]] for j in jobs if j["key"] in done]
+
+
+def _dispatch(fn, config, todo, backend, workers, ray_address, record) -> None:
+    if backend == "serial" or not todo:
+        for job in todo:
+            record(_safe_call(fn, config, job))
+    elif backend == "process":
+        _run_process_pool(fn, config, todo, workers or os.cpu_count() or 1, record)
+    elif backend == "ray":
+        _run_ray(fn, config, todo, workers, ray_address, record)
+    else:
+        raise ValueError(f"backend '{backend}' is not one of serial, process, ray")
 
 
 def _run_process_pool(fn, config, todo, workers, record) -> None:
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers)
+    try:
         pending = {pool.submit(_safe_call, fn, config, job): job for job in todo}
         while pending:
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -129,6 +155,12 @@ def _run_process_pool(fn, config, todo, workers, record) -> None:
                     record(future.result())
                 except Exception as e:  # noqa: BLE001 (a worker died: record it, go on)
                     record({"key": job["key"], "status": "error", "error": f"worker failed: {e}"})
+    except KeyboardInterrupt:
+        # Queued episodes never start; a running one is lost (Ctrl-C reaches the workers too) and
+        # reruns on resume. Waiting here, as `with` would, could take a whole episode.
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
 
 
 def _run_ray(fn, config, todo, workers, address, record) -> None:

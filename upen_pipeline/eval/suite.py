@@ -58,7 +58,7 @@ class SuiteSize:
     noisy_explore_episodes: int
     noisy_pointnav_episodes: int
     # The suite's choice of methods, in the paper's row order (baselines first, UPEN last).
-    explore_methods: tuple[str, ...] = ("random", "fbe", "upen")
+    explore_methods: tuple[str, ...] = ("random", "fbe-observed", "fbe", "upen-random", "upen")
     pointnav_methods: tuple[str, ...] = ("direct", "upen-occ", "upen-greedy", "upen")
     noisy_explore_methods: tuple[str, ...] = ("fbe", "upen")
     noisy_pointnav_methods: tuple[str, ...] = ("direct", "upen")

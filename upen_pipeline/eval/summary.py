@@ -41,7 +41,27 @@ def summarize(results: list[dict], config, command: str = "") -> dict:
         "episodes": len(results),
         "failed": len(results) - len(ok),
         "metrics": {k: mean_ci([f.get(k) for f in flats]) for k in keys},
+        **decisions(ok),
     }
+
+
+def decisions(results: list[dict]) -> dict:
+    """What decided the plans over all episodes: replans per mode (and shares), how often sigma
+    changed the chosen point-goal path, and which objective the planner minimised."""
+    modes: dict[str, int] = {}
+    for r in results:
+        for mode, count in (r.get("plan_modes") or {}).items():
+            modes[mode] = modes.get(mode, 0) + count
+    total = sum(modes.values())
+    out = {"plan_modes": dict(sorted(modes.items())),
+           "plan_mode_shares": {m: c / total for m, c in sorted(modes.items())} if total else {}}
+    ucb = sum(r.get("ucb_replans", 0) for r in results)
+    if ucb:
+        out["sigma_decisive_share"] = sum(r.get("sigma_decisive", 0) for r in results) / ucb
+    objectives = sorted({r["planner_objective"] for r in results if "planner_objective" in r})
+    if objectives:
+        out["planner_objective"] = objectives
+    return out
 
 
 def fmt(stat: dict, digits: int = 2) -> str:

@@ -78,7 +78,8 @@ class MapAnchors:
         self._since_stored += 1
         probs = np.asarray(member_probs)
         if keep and probs.shape[-2] % 2 == 0 and probs.shape[-1] % 2 == 0:
-            self.predictions.append(_Prediction(int(step), _pool2(probs).astype(np.float16), self._since_stored))
+            pooled = _pool2(probs).astype(np.float16)
+            self.predictions.append(_Prediction(int(step), pooled, self._since_stored))
             self._since_stored = 0
 
     def depth(self, frame: _Frame) -> np.ndarray:

@@ -13,12 +13,12 @@ import numpy as np
 
 from upen_pipeline.config import Config
 from upen_pipeline.geometry import GridSpec
+from upen_pipeline.map_classes import OCCUPIED
 from upen_pipeline.mapping.anchoring import MapAnchors
 from upen_pipeline.mapping.fusion import EnsembleMaps, ObservedMap
 from upen_pipeline.mapping.member_average import AveragedEnsembleMaps
 from upen_pipeline.mapping.projection import DepthProjector
 from upen_pipeline.mapping.view import MapView, Window
-from upen_pipeline.map_classes import OCCUPIED
 
 
 class Mapper:
@@ -42,14 +42,18 @@ class Mapper:
     def reset(self) -> None:
         self._new_maps()
         s = self.config.slam
-        self.anchors = MapAnchors(s.reanchor_distance, np.deg2rad(s.reanchor_angle_deg)) if self.record else None
+        self.anchors = None
+        if self.record:
+            self.anchors = MapAnchors(s.reanchor_distance, np.deg2rad(s.reanchor_angle_deg))
 
     def _new_maps(self) -> None:
         self.observed = ObservedMap(self.spec, self.config.mapping)
         self.maps = None
         if self.ensemble is not None:
             maps = AveragedEnsembleMaps if self.config.predictor.fusion == "average" else EnsembleMaps
-            self.maps = maps(self.spec, self.config.predictor, members=self.ensemble.members, observed=self.observed)
+            self.maps = maps(
+                self.spec, self.config.predictor, members=self.ensemble.members, observed=self.observed
+            )
         self.occupied = np.zeros(self.spec.shape, dtype=bool)
 
     # -- writing -------------------------------------------------------------------------------

@@ -22,7 +22,15 @@ import numpy as np
 
 from upen_pipeline.config import PredictorConfig
 from upen_pipeline.geometry import GridSpec
-from upen_pipeline.mapping.fusion import _UNKNOWN, ObservedMap, _check_probs, _full, _local, _softmax, _TouchedBox
+from upen_pipeline.mapping.fusion import (
+    _UNKNOWN,
+    ObservedMap,
+    _check_probs,
+    _full,
+    _local,
+    _softmax,
+    _TouchedBox,
+)
 from upen_pipeline.mapping.grid import paste_window
 
 Window = tuple[slice, slice]
@@ -54,7 +62,9 @@ class AveragedEnsembleMaps:
         `weight`: how many predictions this one stands for (re-anchoring replays one for several)."""
         member_probs = _check_probs(member_probs, "member_probs")
         if member_probs.ndim != 4 or member_probs.shape[0] != self.members:
-            raise ValueError(f"member_probs must have shape ({self.members}, 3, h, w), got {member_probs.shape}")
+            raise ValueError(
+                f"member_probs must have shape ({self.members}, 3, h, w), got {member_probs.shape}"
+            )
         n, _, h, w = member_probs.shape
         # Bilinear resampling keeps each distribution summing to 1, so two channels carry all of it.
         patch = np.asarray(member_probs[:, 1:], dtype=np.float32).reshape(n * 2, h, w)

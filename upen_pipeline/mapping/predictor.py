@@ -63,7 +63,8 @@ class Architecture:
         factor = self.downsample * 2**self.levels
         if any(side % factor for side in self.crop_shape):
             raise ValueError(
-                f"Architecture.crop_shape {self.crop_shape} must be divisible by downsample * 2**levels = {factor}"
+                f"Architecture.crop_shape {self.crop_shape} must be divisible by "
+                f"downsample * 2**levels = {factor}"
             )
 
     def channels(self) -> list[int]:
@@ -118,7 +119,9 @@ class GroupedUNet(nn.Module):
         ch = arch.channels()
         self.encoder = nn.ModuleList([_Block(arch.in_channels, ch[0], members)])
         self.encoder.extend(_Block(ch[i], ch[i + 1], members) for i in range(arch.levels))
-        self.decoder = nn.ModuleList(_Block(ch[i + 1] + ch[i], ch[i], members) for i in reversed(range(arch.levels)))
+        self.decoder = nn.ModuleList(
+            _Block(ch[i + 1] + ch[i], ch[i], members) for i in reversed(range(arch.levels))
+        )
         self.head = nn.Conv2d(members * ch[0], members * arch.num_classes, 1, groups=members)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -200,7 +203,8 @@ def payload_sha256(tensors: dict[str, torch.Tensor]) -> str:
     return digest.hexdigest()
 
 
-def save_weights(model: GroupedUNet, path: str | Path, training: dict | None = None, metrics: dict | None = None):
+def save_weights(model: GroupedUNet, path: str | Path, training: dict | None = None,
+                 metrics: dict | None = None):
     """Write the grouped model as safetensors with architecture, members, checksum and provenance."""
     from safetensors.torch import save_file
 
@@ -233,13 +237,18 @@ def read_metadata(path: str | Path) -> dict[str, str]:
         with safe_open(str(path), framework="pt") as f:
             meta = f.metadata() or {}
     except (SafetensorError, OSError, ValueError) as e:
-        raise ValueError(f"weights file '{path}' is damaged or not a safetensors file ({_first_line(e)})") from None
+        raise ValueError(
+            f"weights file '{path}' is damaged or not a safetensors file ({_first_line(e)})"
+        ) from None
     if meta.get("format") != FORMAT_NAME:
-        raise ValueError(f"weights file '{path}' is not an {FORMAT_NAME} file (format={meta.get('format')!r})")
+        raise ValueError(
+            f"weights file '{path}' is not an {FORMAT_NAME} file (format={meta.get('format')!r})"
+        )
     return meta
 
 
-def load_weights(path: str | Path, expected: Architecture | None = None, members: int | None = None) -> GroupedUNet:
+def load_weights(path: str | Path, expected: Architecture | None = None,
+                 members: int | None = None) -> GroupedUNet:
     """Load a grouped model, checking format, architecture, member count, shapes and checksum."""
     from safetensors.torch import load_file
 
@@ -264,7 +273,9 @@ def load_weights(path: str | Path, expected: Architecture | None = None, members
     if expected_shapes != got_shapes:
         bad = sorted(set(expected_shapes) ^ set(got_shapes)) or [
             k for k in expected_shapes if expected_shapes[k] != got_shapes[k]]
-        raise ValueError(f"weights file '{path}' does not match its architecture metadata (tensor '{bad[0]}')")
+        raise ValueError(
+            f"weights file '{path}' does not match its architecture metadata (tensor '{bad[0]}')"
+        )
     model.load_state_dict(tensors)
     return model.eval()
 
@@ -331,7 +342,9 @@ class Ensemble:
         single = x.ndim == 3
         expected = (self.arch.in_channels, *self.arch.crop_shape)
         if x.ndim not in (3, 4) or tuple(x.shape[-3:]) != expected:
-            raise ValueError(f"Ensemble.predict: crop must be {expected} or (B, *{expected}), got {tuple(x.shape)}")
+            raise ValueError(
+                f"Ensemble.predict: crop must be {expected} or (B, *{expected}), got {tuple(x.shape)}"
+            )
         if not torch.isfinite(x).all():
             raise ValueError("Ensemble.predict: crop contains NaN or inf")
         with torch.inference_mode():
@@ -360,6 +373,7 @@ def load_ensemble(config, channels_last: bool = False) -> Ensemble:
     expected = architecture_from_config(pcfg, config.mapping)
     # max_channels / levels are not config fields: take them from the file, check the rest.
     meta_arch, _ = file_architecture(path)
-    expected = Architecture(**{**asdict(expected), "max_channels": meta_arch.max_channels, "levels": meta_arch.levels})
+    from_file = {"max_channels": meta_arch.max_channels, "levels": meta_arch.levels}
+    expected = Architecture(**{**asdict(expected), **from_file})
     model = load_weights(path, expected=expected, members=pcfg.members)
     return Ensemble(model, threads=pcfg.threads, channels_last=channels_last)

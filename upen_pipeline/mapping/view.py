@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from upen_pipeline.geometry import GridSpec
+from upen_pipeline.map_classes import UNKNOWN
 from upen_pipeline.mapping.grid import window_spec
 
 if TYPE_CHECKING:
@@ -49,18 +50,40 @@ class MapView:
             return self.unobserved
         return ~(self.mapper.maps.predicted[self.window] | self.mapper.observed.observed[self.window])
 
-    def blocked(self, occupancy: np.ndarray) -> np.ndarray:
-        """P(occupied) for planning validity: 1 where the observations say occupied, as the controller
-        sees it, so that a prediction never opens a way the robot will then find blocked."""
-        return np.where(self.occupied, np.float32(1.0), occupancy)
-
-    def mean_and_variance(self) -> tuple[np.ndarray, np.ndarray]:
-        """(3, h, w) ensemble mean belief and (h, w) variance across members of P(occupied)."""
-        return self.mapper.maps.mean_and_variance(self.window)
-
-    def member_probabilities(self) -> np.ndarray:
+    @cached_property
+    def beliefs(self) -> np.ndarray:
         """(N, 3, h, w) each member's belief."""
         return self.mapper.maps.member_probabilities(self.window)
+
+    @cached_property
+    def mean(self) -> np.ndarray:
+        """(3, h, w) the ensemble's mean belief (the occupancy belief)."""
+        return self.beliefs.mean(axis=0)
+
+    @cached_property
+    def variance(self) -> np.ndarray:
+        """(h, w) variance across members of P(occupied) (the epistemic uncertainty)."""
+        if len(self.beliefs) < 2:
+            return np.zeros(self.occupied.shape)
+        return self.beliefs[:, 1].var(axis=0, ddof=1)
+
+    @cached_property
+    def void(self) -> np.ndarray:
+        """(h, w) bool: predicted, unobserved cells whose likeliest class is "outside the building"."""
+        if not self.predicts:
+            return np.zeros(self.occupied.shape, dtype=bool)
+        predicted = self.mapper.maps.predicted[self.window] & self.unobserved
+        return predicted & (self.mean.argmax(axis=0) == UNKNOWN)
+
+    def blocked(self, occupancy: np.ndarray) -> np.ndarray:
+        """P(occupied) for planning validity: 1 where the observations say occupied, as the controller
+        sees it, so that a prediction never opens a way the robot will then find blocked; and 1 where
+        the prediction says outside the building (void is not traversable)."""
+        return np.where(self.occupied | self.void, np.float32(1.0), occupancy)
+
+    def informative_variance(self) -> np.ndarray:
+        """The variance where exploring can inform: none outside the building (predicted void)."""
+        return np.where(self.void, np.float32(0.0), self.variance)
 
     def observed_probabilities(self) -> np.ndarray:
         """(3, h, w) the observations alone."""
@@ -72,12 +95,11 @@ class MapView:
 
     def belief_classes(self) -> np.ndarray:
         """(h, w) uint8 labels of the fused map: observed labels where observed, else the ensemble
-        mean's most likely class."""
+        mean's most likely class (0 where neither observed nor predicted, or predicted void)."""
         observed = self.observed_classes()
         if not self.predicts:
             return observed
-        predicted = self.mapper.maps.mean(self.window).argmax(axis=0).astype(np.uint8)
-        return np.where(self.unobserved, predicted, observed)
+        return np.where(self.unobserved, self.mean.argmax(axis=0).astype(np.uint8), observed)
 
     def around_observed(self, pose, margin: int = 12) -> MapView:
         """A view of the observed part of the map (plus `margin` cells) and the agent."""

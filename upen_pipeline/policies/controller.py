@@ -35,7 +35,9 @@ class ControllerConfig:
     @classmethod
     def for_robot(cls, robot) -> ControllerConfig:
         """The controller of a robot with `RobotConfig` `robot` (its turn, step and radius)."""
-        return cls(turn_rad=np.deg2rad(robot.turn_deg), forward_step=robot.forward_step, robot_radius=robot.radius)
+        return cls(
+            turn_rad=np.deg2rad(robot.turn_deg), forward_step=robot.forward_step, robot_radius=robot.radius
+        )
 
 
 @dataclass
@@ -62,7 +64,10 @@ class Controller:
         self.last_action, self.last_pose, self.consecutive_bumps, self._escape = None, None, 0, []
 
     def notice_motion(self, pose: np.ndarray) -> bool:
-        """Called each step with the new pose estimate; returns True when the last forward move was blocked."""
+        """Called each step with the new pose estimate.
+
+        Returns True when the last forward move was blocked.
+        """
         blocked = False
         self.steps += 1
         if self.last_action == Action.MOVE_FORWARD and self.last_pose is not None:
@@ -140,7 +145,8 @@ class Controller:
                  bounds: tuple[slice, slice] | None = None) -> np.ndarray | None:
         """The point `lookahead_cells` down the geodesic field from the agent, or None if unreachable.
 
-        Obstacles (the map's and the recent bumps) are inflated by the robot radius only inside the window the field needs.
+        Obstacles (the map's and the recent bumps) are inflated by the robot radius only inside the
+        window the field needs.
         """
         spec, cfg = self.spec, self.config
         agent_rc, target_rc = spec.world_to_cell(pose[:2]), spec.world_to_cell(target_xy)
@@ -170,7 +176,8 @@ class Controller:
         cell = a.copy()
         for _ in range(cfg.lookahead_cells):
             nxt = cell + _NEIGHBOURS
-            ok = (nxt[:, 0] >= 0) & (nxt[:, 0] < window.shape[0]) & (nxt[:, 1] >= 0) & (nxt[:, 1] < window.shape[1])
+            ok = ((nxt[:, 0] >= 0) & (nxt[:, 0] < window.shape[0])
+                  & (nxt[:, 1] >= 0) & (nxt[:, 1] < window.shape[1]))
             nxt = nxt[ok]
             values = distance[nxt[:, 0], nxt[:, 1]]
             best = int(np.argmin(values))

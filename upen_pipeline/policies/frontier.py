@@ -13,7 +13,7 @@ import numpy as np
 from scipy import ndimage
 
 from upen_pipeline.geometry import GridSpec
-from upen_pipeline.map_classes import FREE, UNKNOWN
+from upen_pipeline.map_classes import FREE, OCCUPIED, UNKNOWN
 from upen_pipeline.policies.plan import Plan
 from upen_pipeline.policies.policy import Policy
 from upen_pipeline.policies.traversable import free_space, geodesic_distance
@@ -45,7 +45,8 @@ def frontier_clusters(classes: np.ndarray, min_cells: int) -> list[np.ndarray]:
 class FrontierPolicy(Policy):
     name = "frontier"
 
-    def __init__(self, robot_radius: float = 0.18, config: FrontierConfig | None = None, on_belief: bool = False):
+    def __init__(self, robot_radius: float = 0.18, config: FrontierConfig | None = None,
+                 on_belief: bool = False):
         """`on_belief`: frontiers of the fused map (observed + predicted, as UPEN sees it) instead of
         the observed map alone."""
         self.robot_radius, self.config, self.on_belief = robot_radius, config or FrontierConfig(), on_belief
@@ -60,11 +61,14 @@ class FrontierPolicy(Policy):
     def plan(self, view, pose, goal, seed) -> Plan | None:
         """Nearest reachable frontier of the known part of the map."""
         if self.on_belief and view.predicts:
-            return self.nearest(view.belief_classes(), view.occupied, pose, view.spec)
+            # Predicted void (outside the building) is no frontier: nothing there to explore.
+            classes = np.where(view.void, np.uint8(OCCUPIED), view.belief_classes())
+            return self.nearest(classes, view.occupied, pose, view.spec)
         known = view.around_observed(pose)
         return self.nearest(known.observed_classes(), known.occupied, pose, known.spec)
 
-    def nearest(self, classes: np.ndarray, occupied: np.ndarray, pose: np.ndarray, spec: GridSpec) -> Plan | None:
+    def nearest(self, classes: np.ndarray, occupied: np.ndarray, pose: np.ndarray,
+                spec: GridSpec) -> Plan | None:
         """Nearest reachable frontier on the grid `spec` (a window of the map) that the arrays cover."""
         clusters = frontier_clusters(classes, self.config.min_cluster_cells)
         if not clusters:
@@ -72,7 +76,8 @@ class FrontierPolicy(Policy):
         agent_rc = np.clip(spec.world_to_cell(pose[:2]), 0, np.array(classes.shape) - 1)
         traversable = free_space(occupied, self.robot_radius / spec.resolution, [agent_rc])
         # Frontier cells sit on free cells that the inflation may have removed: reach them from a neighbour.
-        distance = ndimage.grey_erosion(geodesic_distance(traversable, agent_rc, spec.resolution), size=(5, 5))
+        geodesic = geodesic_distance(traversable, agent_rc, spec.resolution)
+        distance = ndimage.grey_erosion(geodesic, size=(5, 5))
         goal = self._choose(clusters, distance, spec)
         if goal is None:
             return None

@@ -45,10 +45,12 @@ class Navigator:
 
     def act(self, mapper: Mapper, pose: np.ndarray, timer) -> Action:
         t = time.perf_counter()
-        if self.plan is not None and self.plan.give_up is not None and self._near(self.plan.stg, pose, GIVE_UP_M):
+        if (self.plan is not None and self.plan.give_up is not None
+                and self._near(self.plan.stg, pose, GIVE_UP_M)):
             self.plan.give_up()
             self.plan = None
-        if self.plan is None or self.since_plan >= self.replan_every or self._near(self.plan.stg, pose, REACHED_M):
+        if (self.plan is None or self.since_plan >= self.replan_every
+                or self._near(self.plan.stg, pose, REACHED_M)):
             self._replan(mapper, pose)
             t = timer.add("planning", t)
         action = self._control(mapper, pose)
@@ -79,7 +81,8 @@ class Navigator:
         """One planning call of `policy` on the planning window around the agent (and the goal)."""
         t = time.perf_counter()
         try:
-            return policy.plan(mapper.view(mapper.planning_window(pose, self.goal)), pose, self.goal, self._seed())
+            view = mapper.view(mapper.planning_window(pose, self.goal))
+            return policy.plan(view, pose, self.goal, self._seed())
         finally:
             self.plan_ms.append((time.perf_counter() - t) * 1e3)
 

@@ -52,7 +52,9 @@ METHODS = MappingProxyType(_METHODS)  # read-only view; add with `register`
 def register(method: Method) -> Method:
     unknown = set(method.build) - set(TASKS)
     if unknown:
-        raise ValueError(f"method '{method.name}': unknown task(s) {sorted(unknown)}; valid: {', '.join(TASKS)}")
+        raise ValueError(
+            f"method '{method.name}': unknown task(s) {sorted(unknown)}; valid: {', '.join(TASKS)}"
+        )
     _METHODS[method.name] = method
     return method
 
@@ -127,7 +129,8 @@ def _upen_pointnav(config: Config, method: Method) -> Policy:
 
 register(Method("upen", {"explore": _explore_with(_upen_explore), "pointnav": _pointnav_with(_upen_pointnav)},
                 predictor=True, label="UPEN",
-                summary="exploration: highest mean ensemble variance; point-goal: lowest mu - a1*sigma + a2*d"))
+                summary="exploration: highest mean ensemble variance; "
+                        "point-goal: lowest mu - a1*sigma + a2*d"))
 register(Method("upen-occ", {"pointnav": _pointnav_with(_upen_pointnav)}, predictor=True,
                 params={"a1": 0.0, "a2": 0.0}, label="UPEN-Occ", summary="point-goal on occupancy alone"))
 register(Method("upen-greedy", {"pointnav": _pointnav_with(_upen_pointnav)}, predictor=True,
@@ -135,8 +138,10 @@ register(Method("upen-greedy", {"pointnav": _pointnav_with(_upen_pointnav)}, pre
 register(Method("upen-random", {"explore": _explore_with(_upen_explore)}, predictor=True,
                 params={"scores": "random"}, label="UPEN-Random",
                 summary="UPEN's exploration candidates ranked at random: what the objective adds"))
-register(Method("fbe", {"explore": _explore_with(None)}, label="FBE",
-                summary="frontier-based exploration on the observed map"))
+register(Method("fbe", {"explore": _explore_with(None, frontiers_on_belief=True)}, predictor=True,
+                label="FBE",
+                summary="frontier-based exploration on the same predicted maps as UPEN "
+                        "(the paper's baseline)"))
 register(Method("fbe-observed", {"explore": _explore_with(None)}, label="FBE (observed map)",
                 summary="frontier-based exploration on the observed map only"))
 register(Method("direct", {"pointnav": _pointnav_with(None)}, label="Direct",

@@ -20,6 +20,7 @@ from planners import (
     GridPlanningSpace,
     exploration_branches,
     information_objective,
+    objective_support,
     path_cells,
     path_length,
     paths_to_goal,
@@ -51,16 +52,27 @@ class UpenParams:
 
     @classmethod
     def from_config(cls, config, **overrides) -> UpenParams:
-        """The weights and planner settings of `config`; `overrides` are a method's own (upen-occ: a1 = a2 = 0)."""
+        """The weights and planner settings of `config`.
+
+        `overrides` are a method's own (upen-occ: a1 = a2 = 0).
+        """
         p, policy = config.planner, config.policy
         values = {
             "a1": policy.a1, "a2": policy.a2, "candidates": p.candidates, "planner": p.name,
             "branch_length": policy.branch_length, "stg_distance": policy.stg_distance,
             "min_uncertainty": policy.min_uncertainty, "range_m": p.step_cells * config.mapping.resolution,
             "goal_bias": p.goal_bias, "max_iterations": p.max_iterations, "time_limit": p.time_limit,
-            "objective": p.objective, "explore_far": policy.explore_far,
+            "objective": resolve_objective(p.objective, p.name), "explore_far": policy.explore_far,
         }
         return cls(**{**values, **overrides})
+
+
+def resolve_objective(setting: str, planner: str) -> str:
+    """"ensemble" or "length": what `planner.objective` means for this planner ("auto": the
+    ensemble's cost where the planner optimises one)."""
+    if setting == "auto":
+        return "ensemble" if objective_support(planner) else "length"
+    return setting
 
 
 def grid_space(view, occupancy, unknown, robot_radius: float, occupied_threshold: float) -> GridPlanningSpace:
@@ -94,7 +106,9 @@ def uncertainty_peaks(variance: np.ndarray, spec: GridSpec, pose, k: int, floor:
     """Up to k valid places of locally maximal uncertainty (one per uncertain region, largest first)."""
     from scipy import ndimage
 
-    hot = variance > max(floor, float(np.quantile(variance[variance > 0], 0.5)) if (variance > 0).any() else floor)
+    positive = variance[variance > 0]
+    positive_median = float(np.quantile(positive, 0.5)) if positive.size else floor
+    hot = variance > max(floor, positive_median)
     labels, n = ndimage.label(hot, structure=np.ones((3, 3)))
     if n == 0:
         return []
@@ -126,6 +140,13 @@ class _UpenPolicy(Policy):
     def _space(self, view, occupancy, unknown) -> GridPlanningSpace:
         return grid_space(view, occupancy, unknown, self.robot_radius, self.occupied_threshold)
 
+    def stats(self) -> dict:
+        """Which objective the planner minimised (never silently length when the ensemble was asked)."""
+        p = self.params
+        if p.objective == "ensemble" and not objective_support(p.planner):
+            return {"planner_objective": f"length ({p.planner} cannot take an objective)"}
+        return {"planner_objective": p.objective}
+
     def _objective(self, build, cost_map: np.ndarray, spec: GridSpec):
         """The factory of the OMPL objective over `cost_map`, when the ensemble drives the planner."""
         if self.params.objective != "ensemble":
@@ -141,15 +162,15 @@ class UpenExplore(_UpenPolicy):
     def plan(self, view, pose, goal, seed) -> Plan | None:
         if not view.predicts:
             return None
-        mean, variance = view.mean_and_variance()
-        return self.explore(self._space(view, view.blocked(mean[1]), view.unknown), variance, pose, seed, view.spec)
+        space = self._space(view, view.blocked(view.mean[1]), view.unknown)
+        return self.explore(space, view.informative_variance(), pose, seed, view.spec)
 
     def explore(self, space: GridPlanningSpace, variance, pose, seed: int, spec: GridSpec) -> Plan | None:
         p = self.params
         try:
-            branches = exploration_branches(space, pose[:2], k=p.candidates, max_length=p.branch_length, seed=seed,
-                                            planner=p.planner,
-                                            objective_factory=self._objective(information_objective, variance, spec))
+            objective = self._objective(information_objective, variance, spec)
+            branches = exploration_branches(space, pose[:2], k=p.candidates, max_length=p.branch_length,
+                                            seed=seed, planner=p.planner, objective_factory=objective)
         except ValueError as e:
             if "does not grow a single tree" not in str(e):
                 raise
@@ -170,7 +191,8 @@ class UpenExplore(_UpenPolicy):
             return list(np.random.default_rng(seed).uniform(1e-3, 1.0, len(paths)))
         return [mean_along(variance, b, spec) for b in paths]
 
-    def _uncertain_places(self, space: GridPlanningSpace, variance, pose, seed: int, spec: GridSpec) -> Plan | None:
+    def _uncertain_places(self, space: GridPlanningSpace, variance, pose, seed: int,
+                          spec: GridSpec) -> Plan | None:
         p = self.params
         goals = uncertainty_peaks(variance, spec, pose, p.candidates, p.min_uncertainty, space)
         paths = []
@@ -229,8 +251,8 @@ class UpenPointNav(_UpenPolicy):
     def plan(self, view, pose, goal, seed) -> Plan | None:
         if not view.predicts:
             return None
-        members = view.member_probabilities()[:, 1]
-        occupancy = view.blocked(members.mean(axis=0))
+        members = view.beliefs[:, 1]
+        occupancy = view.blocked(view.mean[1])
         return self.choose(self._space(view, occupancy, view.unknown), members, pose, goal, seed, view.spec,
                            objective_factory=self._objective(risk_length_objective, occupancy, view.spec))
 
@@ -238,7 +260,7 @@ class UpenPointNav(_UpenPolicy):
         self.replans, self.sigma_decisive = 0, 0
 
     def stats(self) -> dict:
-        return {"ucb_replans": self.replans, "sigma_decisive": self.sigma_decisive}
+        return {**super().stats(), "ucb_replans": self.replans, "sigma_decisive": self.sigma_decisive}
 
     def choose(self, space: GridPlanningSpace, members: np.ndarray, pose, goal, seed: int, spec: GridSpec,
                objective_factory=None) -> Plan | None:

@@ -5,9 +5,14 @@
     obs, reward, terminated, truncated, info = env.step(Action.MOVE_FORWARD)
     truth = env.ground_truth()          # for evaluation only: true pose, GT map, geodesic to goal, ...
 
-Observations carry nothing the real robot would not have: the depth image, the REPORTED agent-frame
-motion of the last action (true motion + ANS odometry noise when `noise.odometry` is on), and for
-point-goal the goal in the start pose's frame. The step budget is `eval.steps` unless given.
+Observations: the depth image, the REPORTED agent-frame motion of the last action (true motion + ANS
+odometry noise when `noise.odometry` is on), for point-goal the goal in the start pose's frame, and
+with `sensor.pose_observation` habitat's noiseless GPS + compass (`gps`: x, y in the start frame;
+`compass`: heading relative to the start), which the `gt` localization reads; turn it off for a
+robot without one. Every bound is finite: depth in [0, max_depth], odometry within what one action
+can do (see `odometry_bound`), positions within the agent's map side. The step budget is `eval.steps`
+unless given. `render_mode="rgb_array"` draws the GT map with the true trajectory (and the goal);
+`"depth_array"` returns the latest depth image.
 """
 
 from __future__ import annotations
@@ -32,13 +37,63 @@ from upen_pipeline.sim.episodes import (
     validate_episode,
 )
 from upen_pipeline.sim.geodesic import NavigableGrid, SceneGeometry
-from upen_pipeline.sim.noise import ActuationNoise, OdometryNoise
+from upen_pipeline.sim.noise import LOCOBOT_PROPORTIONAL, ActuationNoise, OdometryNoise
 from upen_pipeline.sim.renderer import DepthRenderer
 from upen_pipeline.sim.robot import Robot
 from upen_pipeline.sim.scene import Scene
 
 TASKS = ("explore", "pointnav")
 SUCCESS_REWARD, SLACK_REWARD = 2.5, -0.01  # habitat's PointNav reward shaping
+RENDER_MODES = ("rgb_array", "depth_array")
+# Per unit of noise.noise_level: the ANS odometry errors have millimetre / tenth-of-a-degree spreads,
+# so these margins are tens of standard deviations.
+ODOMETRY_ERROR_MARGIN = np.array([0.1, 0.1, np.deg2rad(10.0)])
+
+
+def odometry_bound(config: Config) -> np.ndarray:
+    """Largest |dx|, |dy|, |dyaw| one action can report, doubled for margin: the commanded step or turn,
+    the actuation noise at its 3-sigma truncation (the robot never slides), and the odometry error."""
+    translation, rotation = config.robot.forward_step, np.deg2rad(config.robot.turn_deg)
+    noise = config.noise
+    if noise.actuation:
+        extra_translation, extra_rotation = _actuation_reach()
+        translation += noise.actuation_multiplier * extra_translation
+        rotation += noise.actuation_multiplier * extra_rotation
+    bound = np.array([translation, translation, rotation])
+    if noise.odometry:
+        bound += noise.noise_level * ODOMETRY_ERROR_MARGIN
+    return 2.0 * bound
+
+
+def _actuation_reach() -> tuple[float, float]:
+    """Largest translation (m) and rotation (rad) noise of the LoCoBot tables, at their 3-sigma cut."""
+    def reach(gaussian) -> float:
+        return float(np.linalg.norm(np.abs(gaussian.mean) + 3.0 * gaussian.std))
+
+    models = LOCOBOT_PROPORTIONAL.values()
+    return max(reach(m.translation) for m in models), max(reach(m.rotation) for m in models)
+
+
+def map_reach(config: Config) -> float:
+    """The side of the agent's map (m): a position further than that from the start in x or y cannot
+    be on the map centred on the start, so it bounds the goal and GPS observations."""
+    return float(max(config.mapping.global_shape) * config.mapping.resolution)
+
+
+def observation_space(config: Config, task: str) -> spaces.Dict:
+    s = config.sensor
+    odometry = odometry_bound(config).astype(np.float32)
+    reach = np.float32(map_reach(config))
+    obs = {
+        "depth": spaces.Box(0.0, s.max_depth, (s.height, s.width, 1), np.float32),
+        "odometry": spaces.Box(-odometry, odometry, dtype=np.float32),
+    }
+    if task == "pointnav":
+        obs["pointgoal"] = spaces.Box(-reach, reach, (2,), np.float32)
+    if s.pose_observation:
+        obs["gps"] = spaces.Box(-reach, reach, (2,), np.float32)
+        obs["compass"] = spaces.Box(-np.pi, np.pi, (1,), np.float32)
+    return spaces.Dict(obs)
 
 
 @dataclass(frozen=True)
@@ -62,7 +117,7 @@ class GroundTruth:
 class UpenEnv(gym.Env):
     """Discrete-action indoor robot with a depth camera over the procedural / imported scenes."""
 
-    metadata: ClassVar[dict] = {"render_modes": []}
+    metadata: ClassVar[dict] = {"render_modes": list(RENDER_MODES), "render_fps": 10}
 
     def __init__(
         self,
@@ -70,21 +125,18 @@ class UpenEnv(gym.Env):
         task: str = "explore",
         max_steps: int | None = None,
         scenes: Mapping[str, Scene] | None = None,
+        render_mode: str | None = None,
     ):
         if task not in TASKS:
             raise ValueError(f"unknown task '{task}' (choose from {', '.join(TASKS)})")
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"unknown render_mode '{render_mode}' (choose from {', '.join(RENDER_MODES)})")
         self.config = config or Config()
         self.task = task
+        self.render_mode = render_mode
         self.max_steps = int(max_steps or self.config.eval.steps)
-        self._scenes = dict(scenes or {})
-        s = self.config.sensor
-        obs = {
-            "depth": spaces.Box(0.0, s.max_depth, (s.height, s.width, 1), np.float32),
-            "odometry": spaces.Box(-np.inf, np.inf, (3,), np.float32),
-        }
-        if task == "pointnav":
-            obs["pointgoal"] = spaces.Box(-np.inf, np.inf, (2,), np.float32)
-        self.observation_space = spaces.Dict(obs)
+        self._scenes = dict(scenes or {})  # reset() without an episode or scene uses the first of them
+        self.observation_space = observation_space(self.config, task)
         self.action_space = spaces.Discrete(len(Action))
         self._scene_name: str | None = None
         self._geometry: SceneGeometry | None = None
@@ -108,6 +160,8 @@ class UpenEnv(gym.Env):
             name = scene_option.name
         elif scene_option is not None:
             name = str(scene_option)
+        elif self._scenes:
+            name = next(iter(self._scenes))
         else:
             name = resolve_scenes(self.config.eval.scenes, count=1)[0]
         self._use_scene(name, scene_option if isinstance(scene_option, Scene) else None)
@@ -151,6 +205,11 @@ class UpenEnv(gym.Env):
             self._goal = np.asarray(episode.goal_xy, dtype=float)
             goal_in_start = between(self._start_pose, [self._goal[0], self._goal[1], self._start_pose[2]])
             self._pointgoal = goal_in_start[:2].astype(np.float32)
+            reach, offset = map_reach(self.config), float(np.abs(self._pointgoal).max())
+            if offset > reach:
+                raise ValueError(f"episode {episode.episode_id}: the goal lies {offset:.1f} m from the start "
+                                 f"along x or y, beyond the agent's map side {reach:.1f} m "
+                                 "(mapping.global_shape x mapping.resolution)")
             self._geodesic = self._geodesic_now()
         return self._observation(np.zeros(3)), {"collided": False}
 
@@ -191,14 +250,30 @@ class UpenEnv(gym.Env):
         return self._geometry.navigable.geodesic_distance(self._robot.pose[:2], self._goal)
 
     def _observation(self, odometry: np.ndarray) -> dict:
-        depth = self._renderer.render(self._robot.pose)
+        self._depth = self._renderer.render(self._robot.pose)
         obs = {
-            "depth": depth[..., None].astype(np.float32),
+            "depth": self._depth[..., None].astype(np.float32),
             "odometry": np.asarray(odometry, dtype=np.float32),
         }
         if self.task == "pointnav":
             obs["pointgoal"] = self._pointgoal.copy()
+        if self.config.sensor.pose_observation:  # habitat's GPS + compass: the true pose in the start frame
+            x, y, yaw = between(self._start_pose, self._robot.pose)
+            obs["gps"] = np.array([x, y], dtype=np.float32)
+            obs["compass"] = np.array([yaw], dtype=np.float32)
         return obs
+
+    def render(self):
+        """`rgb_array`: (H, W, 3) uint8 top-down GT map with the true trajectory, pose and goal;
+        `depth_array`: the latest depth image (H, W) float32; None without a render mode."""
+        if self.render_mode is None:
+            return None
+        if self._robot is None:
+            raise RuntimeError("UpenEnv.render() called before reset()")
+        if self.render_mode == "depth_array":
+            return self._depth.copy()
+        g = self._geometry
+        return top_down_panel(g.gt, g.spec, np.array(self._trajectory), self._goal, self.config.robot.radius)
 
     # ----- evaluation-only access ---------------------------------------------------------------
     def true_pose(self) -> np.ndarray:
@@ -227,11 +302,55 @@ class UpenEnv(gym.Env):
         )
 
 
-def register_envs() -> None:
-    """Register UPEN/Explore-v0 and UPEN/PointNav-v0 once (re-imports do nothing)."""
-    for env_id, task in (("UPEN/Explore-v0", "explore"), ("UPEN/PointNav-v0", "pointnav")):
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point="upen_pipeline.sim.env:UpenEnv", kwargs={"task": task})
+# ----- the top-down panel (rgb_array); colours by map class: unknown, occupied, free ----------------
+PANEL_COLOURS = np.array([[217, 217, 217], [48, 48, 48], [255, 255, 255]], np.uint8)
+TRAJECTORY_COLOUR, ROBOT_COLOUR, GOAL_COLOUR = (31, 119, 180), (214, 39, 40), (44, 160, 44)
+PANEL_MIN_SIDE = 480  # px: small maps are scaled up by a whole factor so the robot stays visible
 
 
-register_envs()
+def top_down_panel(gt_map: np.ndarray, spec: GridSpec, trajectory: np.ndarray, goal_xy,
+                   radius: float) -> np.ndarray:
+    """(H, W, 3) uint8 image of the GT map (+y up), the true trajectory, the robot disc with a heading
+    tick at the last pose of `trajectory` (N, 3), and the goal when given."""
+    scale = max(1, -(-PANEL_MIN_SIDE // max(gt_map.shape)))
+    image = np.repeat(np.repeat(PANEL_COLOURS[gt_map], scale, axis=0), scale, axis=1)
+
+    def pixels(xy) -> np.ndarray:  # continuous (row, col) in the scaled image
+        return spec.world_to_continuous(xy) * scale
+
+    radius_px = max(radius / spec.resolution * scale, 2.0)
+    width = max(1, scale)
+    _polyline(image, pixels(trajectory[:, :2]), TRAJECTORY_COLOUR, width)
+    if goal_xy is not None:
+        _disc(image, pixels(goal_xy), radius_px, GOAL_COLOUR)
+    x, y, yaw = trajectory[-1]
+    _disc(image, pixels([x, y]), radius_px, ROBOT_COLOUR)
+    tip = [x + 2.0 * radius * np.cos(yaw), y + 2.0 * radius * np.sin(yaw)]
+    _polyline(image, pixels(np.array([[x, y], tip])), ROBOT_COLOUR, width + 1)
+    return np.ascontiguousarray(image[::-1])  # row 0 at the top: +y up, as plots with origin='lower'
+
+
+def _polyline(image: np.ndarray, points: np.ndarray, colour, width: int = 1) -> None:
+    """Paint a line `width` px wide through consecutive (row, col) points, two samples per px of length."""
+    samples = [points[:1]]
+    for a, b in zip(points[:-1], points[1:], strict=True):
+        n = int(np.ceil(2.0 * np.linalg.norm(b - a))) + 1
+        samples.append(a + np.linspace(0.0, 1.0, n)[:, None] * (b - a))
+    rc = np.floor(np.concatenate(samples)).astype(int)
+    offsets = np.arange(width) - (width - 1) // 2
+    for dr in offsets:
+        for dc in offsets:
+            _paint(image, rc + [dr, dc], colour)
+
+
+def _disc(image: np.ndarray, centre: np.ndarray, radius: float, colour) -> None:
+    r0, c0 = np.floor(centre - radius).astype(int)
+    rows, cols = np.mgrid[r0 : r0 + int(2 * radius) + 2, c0 : c0 + int(2 * radius) + 2]
+    inside = (rows + 0.5 - centre[0]) ** 2 + (cols + 0.5 - centre[1]) ** 2 <= radius**2
+    _paint(image, np.stack([rows[inside], cols[inside]], axis=-1), colour)
+
+
+def _paint(image: np.ndarray, rc: np.ndarray, colour) -> None:
+    """Set the pixels (N, 2) that fall inside the image."""
+    ok = (rc[:, 0] >= 0) & (rc[:, 0] < image.shape[0]) & (rc[:, 1] >= 0) & (rc[:, 1] < image.shape[1])
+    image[rc[ok, 0], rc[ok, 1]] = colour

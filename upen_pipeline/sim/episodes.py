@@ -333,15 +333,14 @@ def _episode_from_dict(d: dict, where: str) -> Episode:
         return ExploreEpisode(eid, scene, start)
     try:
         gx, gy = (float(v) for v in goals[0]["position"][:2])
-        return PointNavEpisode(
-            eid, scene, start, (gx, gy),
-            geodesic_distance=float(info["geodesic_distance"]),
-            euclidean_distance=float(info["euclidean_distance"]),
-            gedr=float(info["geo_to_euclid_ratio"]),
-            difficulty=str(info.get("difficulty", "")),
-        )
+        distances = [float(info[k]) for k in ("geodesic_distance", "euclidean_distance",
+                                              "geo_to_euclid_ratio")]
+        difficulty = str(info.get("difficulty", ""))
     except (KeyError, TypeError, ValueError) as e:
         raise ValueError(f"{where}: malformed goal or info ({type(e).__name__}: {e})") from None
+    if not all(map(math.isfinite, [gx, gy, *distances])):
+        raise ValueError(f"{where}: goal ({gx}, {gy}) and its distances must be finite")
+    return PointNavEpisode(eid, scene, start, (gx, gy), *distances, difficulty=difficulty)
 
 
 def read_episode_file(path: str | Path) -> tuple[list[Episode], dict]:
@@ -353,12 +352,34 @@ def read_episode_file(path: str | Path) -> tuple[list[Episode], dict]:
         opener = gzip.open if path.suffix == ".gz" else open
         with opener(path, "rt", encoding="utf-8") as f:
             data = json.load(f)
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ValueError(f"{path}: not a readable episode file ({type(e).__name__}: {e})") from None
+    except PermissionError as e:
+        raise ValueError(f"episode file '{path}' cannot be read: {e.strerror}") from None
+    except (OSError, EOFError, zlib.error, ValueError) as e:  # JSON and UTF-8 errors are ValueErrors
+        raise ValueError(f"episode file '{path}' is damaged: {_damage(e)}") from None
     if not isinstance(data, dict) or not isinstance(data.get("episodes"), list):
         raise ValueError(f"{path}: expected a JSON object with an 'episodes' list")  # noqa: TRY004 (bad file content)
     episodes = [_episode_from_dict(d, str(path)) for d in data["episodes"]]
+    seen: set[str] = set()
+    for ep in episodes:
+        if ep.episode_id in seen:  # results are keyed by id: a second one would be taken as done
+            raise ValueError(f"{path}: episode id '{ep.episode_id}' occurs more than once")
+        seen.add(ep.episode_id)
     return episodes, {k: v for k, v in data.items() if k != "episodes"}
+
+
+def _damage(error: Exception) -> str:
+    """What a failed read of an episode file says about the file, in words."""
+    if isinstance(error, EOFError):
+        return f"truncated ({error})"
+    if isinstance(error, gzip.BadGzipFile):
+        return f"not gzip data ({error})"
+    if isinstance(error, zlib.error):
+        return f"corrupted compressed data ({error})"
+    if isinstance(error, UnicodeDecodeError):
+        return f"not UTF-8 text ({error.reason} at byte {error.start})"
+    if isinstance(error, json.JSONDecodeError):
+        return f"not valid JSON ({error.msg} at line {error.lineno} column {error.colno})"
+    return f"{type(error).__name__}: {error}"
 
 
 def validate_episode(ep: Episode, geometry: SceneGeometry, where: str = "", tolerance: float = 0.03) -> None:

@@ -127,6 +127,11 @@ def _uncertainty(var: np.ndarray, abs_error: np.ndarray, wrong: np.ndarray, seed
     }
 
 
+def _share(labels: np.ndarray, label: int) -> float:
+    """Fraction of `labels` equal to `label` (nan when there are none)."""
+    return float((labels == label).mean()) if len(labels) else float("nan")
+
+
 @torch.inference_mode()
 def evaluate_ensemble(ensemble: Ensemble, data: CropDataset, batch_size: int = 8, seed: int = 0) -> dict:
     """Metrics on the hidden cells of `data` (and, for reference, on every GT-known cell)."""
@@ -154,8 +159,8 @@ def evaluate_ensemble(ensemble: Ensemble, data: CropDataset, batch_size: int = 8
         },
         "outside": {  # unobserved crop cells outside the building (GT unknown): should be void
             "cells": len(outside_labels),
-            "predicted_void": float((outside_labels == UNKNOWN).mean()) if len(outside_labels) else float("nan"),
-            "predicted_free": float((outside_labels == FREE).mean()) if len(outside_labels) else float("nan"),
+            "predicted_void": _share(outside_labels, UNKNOWN),
+            "predicted_free": _share(outside_labels, FREE),
         },
         "calibration": {"ece_occupied": ece, "reliability": reliability},
         "uncertainty": _uncertainty(

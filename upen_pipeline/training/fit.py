@@ -43,7 +43,8 @@ def loss_targets(target: torch.Tensor, void_class: bool) -> torch.Tensor:
     return target if void_class else torch.where(target == UNKNOWN, NO_TARGET, target)
 
 
-def masked_cross_entropy(logits: torch.Tensor, target: torch.Tensor, void_class: bool = False) -> torch.Tensor:
+def masked_cross_entropy(logits: torch.Tensor, target: torch.Tensor,
+                         void_class: bool = False) -> torch.Tensor:
     """Mean cross-entropy over the labelled cells; logits (B, 3, H, W)."""
     return F.cross_entropy(logits, loss_targets(target, void_class), ignore_index=NO_TARGET)
 
@@ -62,7 +63,8 @@ def train_steps(
 
 
 @torch.inference_mode()
-def validation_loss(model: GroupedUNet, data: CropDataset, batch_size: int = 32, void_class: bool = False) -> float:
+def validation_loss(model: GroupedUNet, data: CropDataset, batch_size: int = 32,
+                    void_class: bool = False) -> float:
     """Cross-entropy per labelled cell over all of `data`."""
     model.eval()
     total, count = 0.0, 0
@@ -145,7 +147,10 @@ class MemberTrainer:
             started = time.perf_counter()
             epoch = self.record["epoch"]
             losses, out_of_time = self._fit_epoch(train, subset, epoch, budget_s, started)
-            self._close_epoch(epoch, losses, validation_loss(self.model, val, void_class=self.tcfg.void_class) if losses else float("inf"))
+            val_loss = float("inf")
+            if losses:
+                val_loss = validation_loss(self.model, val, void_class=self.tcfg.void_class)
+            self._close_epoch(epoch, losses, val_loss)
             self.record["seconds"] += time.perf_counter() - started
             self._log_epoch()
             self._decide_stop(out_of_time, budget_s)
