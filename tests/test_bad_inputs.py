@@ -207,6 +207,16 @@ def test_a_rerun_with_another_config_is_refused_and_overwrite_keeps_the_old_resu
     assert (tmp_path / "r.old-2" / "config.yaml").is_file() and (tmp_path / "r.old-1").is_dir()
 
 
+def test_overwrite_never_moves_the_working_directory_away(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "here"
+    assert run(out) == 0
+    capsys.readouterr()
+    monkeypatch.chdir(out)
+    line = one_error_line(capsys, run(".", "--overwrite"))
+    assert line == "error: --overwrite cannot move aside '.': it holds the working directory"
+    assert (out / "run.json").is_file()
+
+
 def test_another_episode_set_under_the_same_settings_is_refused(episode_file, tmp_path, capsys):
     out = tmp_path / "r"
     assert run(out, "--episode-file", str(episode_file)) == 0

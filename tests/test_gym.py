@@ -16,7 +16,7 @@ from gymnasium.utils.env_checker import check_env
 import upen_pipeline
 from upen_pipeline.actions import Action
 from upen_pipeline.agent import Agent
-from upen_pipeline.config import Config
+from upen_pipeline.config import Config, load_config
 from upen_pipeline.geometry import between
 from upen_pipeline.localization import GroundTruthPose
 from upen_pipeline.sim.env import UpenEnv, odometry_bound
@@ -175,3 +175,14 @@ def test_gt_localization_without_a_pose_says_what_is_missing():
     pose = gt.update({"gps": np.array([1.0, 2.0]), "compass": np.array([np.pi])}, None, 1, None)
     np.testing.assert_allclose(pose, [1.0, 2.0, np.pi])
     np.testing.assert_array_equal(gt.update({}, None, 1, [3.0, 4.0, 0.5]), [3.0, 4.0, 0.5])  # gt_pose wins
+
+
+@pytest.mark.parametrize("config", ["defaults", "noisy"])
+def test_env_checker_passes_on_the_shipped_settings(config):
+    """The full-size sensor on a procedural scene, as `gymnasium.make` gives it (and the noisy setting)."""
+    env = gym.make(IDS["pointnav"], **({} if config == "defaults" else {"config": load_config(config)}))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)
+    assert env.unwrapped.observation_space["depth"].shape == (256, 256, 1)
+    env.close()

@@ -11,7 +11,8 @@ from upen_pipeline.viz import UNKNOWN_GREY, VARIANCE_MAX, render_panels
 
 
 def test_panels_share_one_extent_grey_unknown_fixed_scales_and_a_legend(two_rooms):
-    cfg = two_rooms.config("pointnav", "policy.method=upen", "eval.steps=12", "policy.replan_every_pointnav=5")
+    cfg = two_rooms.config("pointnav", "policy.method=upen", "eval.steps=12",
+                           "policy.replan_every_pointnav=5")
     env = two_rooms.env(cfg, "pointnav")
     agent = Agent(cfg, "pointnav", ensemble=two_rooms.ensemble(cfg))
     run_episode(cfg, "pointnav", two_rooms.pointnav_episode(env), env=env, agent=agent)
@@ -41,6 +42,6 @@ def test_panels_share_one_extent_grey_unknown_fixed_scales_and_a_legend(two_room
 
     (legend,) = fig.legends
     labels = {t.get_text() for t in legend.get_texts()}
-    assert {"trajectory (true)", "trajectory (estimated)", "candidate paths", "chosen path", "short-term goal",
-            "goal", "unknown", "occupied", "free"} <= labels
+    assert {"trajectory (true)", "trajectory (estimated)", "candidate paths", "chosen path",
+            "short-term goal", "goal", "unknown", "occupied", "free"} <= labels
     plt.close(fig)

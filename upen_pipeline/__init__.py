@@ -13,12 +13,13 @@ GYM_ENVS = {"UPEN/Explore-v0": ("explore", 500), "UPEN/PointNav-v0": ("pointnav"
 
 def register_envs() -> None:
     """Register the Gymnasium ids once (a second call does nothing); also the `gymnasium.envs` plugin hook."""
-    import gymnasium
+    # From the registration module: a plugin hook runs while `gymnasium` itself is still importing.
+    from gymnasium.envs.registration import register, registry
 
     for env_id, (task, steps) in GYM_ENVS.items():
-        if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point="upen_pipeline.sim.env:UpenEnv", kwargs={"task": task},
-                               max_episode_steps=steps)
+        if env_id not in registry:
+            register(id=env_id, entry_point="upen_pipeline.sim.env:UpenEnv", kwargs={"task": task},
+                     max_episode_steps=steps)
 
 
 register_envs()

@@ -58,6 +58,34 @@ def map_snapshot(agent: Agent, truth: GroundTruth, reference: np.ndarray) -> dic
     return out
 
 
+class MapRecord:
+    """Map metrics of one episode: at every snapshot step (and the last step) and, for the curves,
+    every `eval.curve_every` steps."""
+
+    CURVE_KEYS = ("coverage_m2", "map_accuracy_m2", "iou_mean")
+
+    def __init__(self, config: Config, steps: int, reference: np.ndarray):
+        self.wanted = {s for s in config.eval.snapshots if s <= steps} | {steps}
+        self.every, self.reference = config.eval.curve_every, reference
+        self.snapshots: dict[int, dict] = {}
+        self.curve: dict[str, list] = {"step": [], **{k: [] for k in self.CURVE_KEYS}}
+
+    def after_step(self, t: int, agent: Agent, env: UpenEnv) -> None:
+        if t in self.wanted:
+            self.snapshots[t] = map_snapshot(agent, env.ground_truth(), self.reference)
+        if self.every and t % self.every == 0:
+            snap = self.snapshots.get(t) or map_snapshot(agent, env.ground_truth(), self.reference)
+            self.curve["step"].append(t)
+            for k in self.CURVE_KEYS:
+                self.curve[k].append(snap[k])
+
+    def close(self, agent: Agent, truth: GroundTruth) -> dict:
+        """The snapshot of the last step too; returns it (the final map metrics)."""
+        if truth.steps not in self.snapshots:
+            self.snapshots[truth.steps] = map_snapshot(agent, truth, self.reference)
+        return self.snapshots[max(self.snapshots)]
+
+
 def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None = None,
                 agent: Agent | None = None, on_step=None) -> dict:
     """Run one episode; returns a flat dict of metrics (and a `snapshots` dict per snapshot step)."""
@@ -67,40 +95,37 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
     env.max_steps = steps
     started = time.perf_counter()
     obs, _ = env.reset(seed=config.seed, options={"episode": episode})
-    truth = env.ground_truth()
     agent.reset()
-    reference = reachable_free(truth)
-    start = truth.start_pose
-    true_rel = [np.zeros(3)]
-    snapshots, stopped = {}, False
-    wanted = sorted({s for s in config.eval.snapshots if s <= steps} | {steps})
-    every = config.eval.curve_every
-    curve = {"step": [], "coverage_m2": [], "map_accuracy_m2": [], "iou_mean": []}
+    start = env.ground_truth().start_pose
+    record = MapRecord(config, steps, reachable_free(env.ground_truth()))
+    true_rel, stopped = [np.zeros(3)], False
     for t in range(1, steps + 1):
         action = agent.act(obs, gt_pose=true_rel[-1])
         obs, _, terminated, truncated, _ = env.step(action)
         true_rel.append(between(start, env.true_pose()))
         if on_step is not None:
             on_step(t, agent, env)
-        if t in wanted:
-            snapshots[t] = map_snapshot(agent, env.ground_truth(), reference)
-        if every and t % every == 0:
-            snap = snapshots.get(t) or map_snapshot(agent, env.ground_truth(), reference)
-            curve["step"].append(t)
-            for k in ("coverage_m2", "map_accuracy_m2", "iou_mean"):
-                curve[k].append(snap[k])
-        if terminated:
-            stopped = action == Action.STOP
-            break
-        if truncated:
+        record.after_step(t, agent, env)
+        if terminated or truncated:
+            stopped = bool(terminated and action == Action.STOP)
             break
     truth = env.ground_truth()
-    if truth.steps not in snapshots:
-        snapshots[truth.steps] = map_snapshot(agent, truth, reference)
+    final = record.close(agent, truth)
+    result = _episode_result(config, task, episode, agent, truth, np.array(true_rel), record)
+    result["wall_time_s"] = time.perf_counter() - started
+    result["ms_per_step"] = 1e3 * result["wall_time_s"] / max(truth.steps, 1)
+    result.update({f"final_{k}": v for k, v in final.items()})
+    if task == "pointnav":
+        result.update(_pointnav_result(config, episode, truth, stopped))
+    return result
+
+
+def _episode_result(config: Config, task: str, episode: Episode, agent: Agent, truth: GroundTruth,
+                    true_rel: np.ndarray, record: MapRecord) -> dict:
     # The agent's last estimate corresponds to the pose before its last action: compare like with like.
     estimated = np.array(agent.trajectory)
-    true = np.array(true_rel[: len(estimated)])
-    result = {
+    true = true_rel[: len(estimated)]
+    return {
         "episode_id": episode.episode_id,
         "scene": episode.scene,
         "task": task,
@@ -118,27 +143,24 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
         "plans": agent.plans_made,
         "plan_failures": agent.plan_failures,
         **agent.navigator.stats(),  # which mode decided each replan; the policies' own counters
-        "wall_time_s": time.perf_counter() - started,
-        "ms_per_step": 1e3 * (time.perf_counter() - started) / max(truth.steps, 1),
-        "snapshots": {str(k): v for k, v in sorted(snapshots.items())},
-        "curve": curve,
+        "snapshots": {str(k): v for k, v in sorted(record.snapshots.items())},
+        "curve": record.curve,
         "stage_ms": {k: float(np.median(v)) for k, v in agent.timer.stages.items() if v},
     }
-    final = snapshots[max(snapshots)]
-    result.update({f"final_{k}": v for k, v in final.items()})
-    if task == "pointnav":
-        d0 = float(episode.geodesic_distance)
-        d_final = truth.geodesic_to_goal if np.isfinite(truth.geodesic_to_goal) else d0
-        s = metrics.success(stopped, d_final, config.policy.success_radius)
-        result.update({
-            "success": s,
-            "spl": metrics.spl(s, d0, truth.path_length),
-            "soft_spl": metrics.soft_spl(d_final, d0, truth.path_length),
-            "distance_to_goal": d_final,
-            "geodesic_distance": d0,
-            "called_stop": stopped,
-        })
-    return result
+
+
+def _pointnav_result(config: Config, episode: Episode, truth: GroundTruth, stopped: bool) -> dict:
+    d0 = float(episode.geodesic_distance)
+    d_final = truth.geodesic_to_goal if np.isfinite(truth.geodesic_to_goal) else d0
+    s = metrics.success(stopped, d_final, config.policy.success_radius)
+    return {
+        "success": s,
+        "spl": metrics.spl(s, d0, truth.path_length),
+        "soft_spl": metrics.soft_spl(d_final, d0, truth.path_length),
+        "distance_to_goal": d_final,
+        "geodesic_distance": d0,
+        "called_stop": stopped,
+    }
 
 
 # -- jobs for the runner: plain dicts in, plain dicts out, so any backend can carry them ----------

@@ -253,16 +253,21 @@ def move_aside(out: Path) -> Path | None:
     """Move a non-empty `out` to OUT.old-N (the first free N) and say so; never deletes anything."""
     if not out.is_dir() or not any(out.iterdir()):
         return None
+    if out.resolve() in (Path.cwd(), *Path.cwd().parents):  # the new run would land in the moved folder
+        raise ValueError(f"--overwrite cannot move aside '{out}': it holds the working directory")
     n = 1
     while (aside := out.with_name(f"{out.name}.old-{n}")).exists():
         n += 1
-    out.rename(aside)
+    try:
+        out.rename(aside)
+    except OSError as e:
+        raise ValueError(f"--overwrite cannot move '{out}' aside to '{aside}': {e.strerror or e}") from None
     print(f"moved the old contents of '{out}' to '{aside}'", file=sys.stderr)
     return aside
 
 
 def ensure_directory(path: Path, what: str) -> Path:
-    """`path` as an existing, writable directory (created with its parents), or one ValueError line."""
+    """`path` as an existing directory (created with its parents here), or one ValueError line."""
     if path.exists() and not path.is_dir():
         raise ValueError(f"{what} '{path}' is an existing file, not a directory")
     blocking = next((p for p in path.parents if p.exists() and not p.is_dir()), None)
