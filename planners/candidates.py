@@ -1,4 +1,5 @@
-"""Several candidate paths per planning call: reseeded solves to a goal, or tree branches.
+"""Several candidate paths per planning call: reseeded solves to a goal, branches of one tree, or paths
+to goals spread on a ring around the start (for planners that grow no single tree).
 
 Determinism: OMPL's global RNG is seeded from `seed` at the start of every call and solves are
 bounded by iterations, so the same seed on the same space gives identical paths (unless the
@@ -7,7 +8,7 @@ time cap cuts a solve short, or the planner is PRM / PRMstar, which only accept 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,11 +16,13 @@ from ompl import base as ob
 from ompl import geometric as og
 from scipy.spatial.distance import directed_hausdorff
 
-from .paths import path_length, resample
-from .registry import make_planner, python_objective_settings, seed_ompl, termination_condition, use_objective
+from .paths import path_length, point_at_distance, resample
+from .registry import make_planner, planner_info, seed_ompl
 from .space import GridPlanningSpace
+from .traits import python_objective_settings, termination_condition, use_objective
 
 ObjectiveFactory = Callable[[ob.SpaceInformation], ob.OptimizationObjective]
+PlannerParams = Mapping[str, object]
 
 
 @dataclass(frozen=True)
@@ -58,6 +61,7 @@ def paths_to_goal(
     snap_radius: float | None = None,
     allow_approximate: bool = False,
     planner_settings: dict | None = None,
+    params: PlannerParams | None = None,
 ) -> list[Candidate]:
     """Up to `k` paths from start to goal, one per independent seeded solve.
 
@@ -67,12 +71,14 @@ def paths_to_goal(
     reachable; only exact solutions are returned unless `allow_approximate`. `time_limit` caps
     each solve in seconds. `objective_factory(si)` builds the objective for every solve; planners
     that cannot use it plan without it (warned once per planner name). `planner_settings` go to
-    make_planner (e.g. {"KNearest": False} makes RRTstar's Python-objective calls ~50x fewer).
+    make_planner (e.g. {"KNearest": False} makes RRTstar's Python-objective calls ~50x fewer), then
+    `params`, OMPL parameters by their declared names ({"range": 0.4}), override everything.
     """
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
     if goal_tolerance < 0:
         raise ValueError(f"goal_tolerance must be >= 0 m, got {goal_tolerance}")
+    planner_info(planner)  # resolve a new name before seeding: resolving builds a planner (draws a seed)
     start = _snap(space, start_xy, "start_xy", snap_radius)
     goal = _snap(space, goal_xy, "goal_xy", snap_radius)
     with_objective = objective_factory is not None and use_objective(planner)
@@ -92,7 +98,7 @@ def paths_to_goal(
             pdef.setOptimizationObjective(objective)  # must precede planner.setup()
         objective_settings = python_objective_settings(planner) if with_objective else {}
         settings = {**objective_settings, **(planner_settings or {})}
-        solver = make_planner(planner, si, range_m=range_m, goal_bias=goal_bias, **settings)
+        solver = make_planner(planner, si, range_m=range_m, goal_bias=goal_bias, params=params, **settings)
         solver.setProblemDefinition(pdef)
         solver.setup()
         solver.solve(termination_condition(planner, max_iterations, time_limit))
@@ -188,6 +194,7 @@ def exploration_branches(
     time_limit: float = 1.0,
     snap_radius: float | None = None,
     objective_factory: ObjectiveFactory | None = None,
+    params: PlannerParams | None = None,
 ) -> list[np.ndarray]:
     """Up to `k` goal-free candidate paths of length <= `max_length` m from the agent.
 
@@ -195,12 +202,15 @@ def exploration_branches(
     iterations inside the disk of radius `max_length` around the (snapped) start, with a goal
     that is never satisfied. Every root-to-leaf branch is cut at `max_length`; the k branches
     whose end points are farthest apart (and from the start) are returned, each starting at the
-    snapped start. [] when the start cannot be snapped or the tree never leaves it.
+    snapped start. [] when the start cannot be snapped or the tree never leaves it. `params` (OMPL
+    parameters by name) override the range and the zero goal bias. A planner that grows no single tree
+    is a ValueError (`traits.grows_tree`; `ring_goal_branches` serves those).
     """
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
     if not max_length > 0:
         raise ValueError(f"max_length must be > 0 m, got {max_length}")
+    planner_info(planner)  # resolve a new name before seeding: resolving builds a planner (draws a seed)
     start = _snap(space, start_xy, "start_xy", snap_radius)
     with_objective = objective_factory is not None and use_objective(planner)
     if start is None:
@@ -217,14 +227,15 @@ def exploration_branches(
     if with_objective:
         pdef.setOptimizationObjective(objective_factory(si))
     settings = python_objective_settings(planner) if with_objective else {}
-    tree = make_planner(planner, si, range_m=range_m or max_length / 10, goal_bias=0.0, **settings)
+    tree = make_planner(planner, si, range_m=range_m or max_length / 10, goal_bias=0.0, params=params,
+                        **settings)
     tree.setProblemDefinition(pdef)
     tree.setup()
     tree.solve(termination_condition(planner, iterations, time_limit))
     if pdef.hasExactSolution():  # bidirectional / batch planners "reach" the goal state regardless
         raise ValueError(
             f"planner {planner} does not grow a single tree from the start (it ignores the never-satisfied "
-            "goal); use RRT, RRTstar or KPIECE1"
+            "goal); ring_goal_branches serves such planners"
         )
 
     xy, parent, root = _read_tree(tree, si, planner)
@@ -252,6 +263,68 @@ def exploration_branches(
             branches.append(np.vstack([stem, _last_valid_point(space, stem[-1], ends[i])]))
         else:
             branches.append(_chain(int(inside_leaves[i - len(crossing)]), parent, xy))
+    return branches
+
+
+def _first_metres(path: np.ndarray, length: float) -> np.ndarray:
+    """The first `length` metres of a polyline."""
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    return np.vstack([path[s < length], point_at_distance(path, length)])
+
+
+def _ring_goals(space: GridPlanningSpace, start: np.ndarray, k: int, max_length: float, inner: float,
+                rng: np.random.Generator) -> list[np.ndarray]:
+    """Up to k valid goals drawn in the ring [inner, 1] x max_length around `start`, greedily kept at
+    least max_length / 3 apart (8 k draws)."""
+    angles = rng.uniform(-np.pi, np.pi, 8 * k)
+    radii = max_length * rng.uniform(inner, 1.0, angles.size)
+    goals = start + radii[:, None] * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    goals = goals[(goals >= space.low).all(axis=1) & (goals <= space.high).all(axis=1)]
+    goals = goals[space.is_valid(goals)] if len(goals) else goals
+    chosen: list[np.ndarray] = []
+    for g in goals:
+        if all(np.hypot(*(g - c)) > max_length / 3 for c in chosen):
+            chosen.append(g)
+        if len(chosen) == k:
+            break
+    return chosen
+
+
+def ring_goal_branches(
+    space: GridPlanningSpace,
+    start_xy,
+    k: int = 10,
+    max_length: float = 2.5,
+    seed: int = 0,
+    planner: str = "RRT",
+    max_iterations: int = 20000,
+    time_limit: float = 1.0,
+    params: PlannerParams | None = None,
+    inner: float = 0.6,
+    objective_factory: ObjectiveFactory | None = None,
+) -> list[np.ndarray]:
+    """Up to `k` goal-free candidate paths of length <= `max_length` m, for any planner.
+
+    Draws goals in the ring [inner, 1] x max_length around the start (numpy RNG of `seed`), keeps
+    up to k valid ones at least max_length / 3 apart, and plans one path to each (`paths_to_goal`,
+    seed + i for the i-th goal, `objective_factory` for each solve), cut at `max_length`.
+    Unreachable goals give no path.
+    """
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    if not max_length > 0:
+        raise ValueError(f"max_length must be > 0 m, got {max_length}")
+    if not 0.0 <= inner <= 1.0:
+        raise ValueError(f"inner must be in [0, 1] (a share of max_length), got {inner}")
+    start = space.require_inside(start_xy, "start_xy")
+    branches = []
+    for i, goal in enumerate(_ring_goals(space, start, k, max_length, inner, np.random.default_rng(seed))):
+        found = paths_to_goal(space, start, goal, k=1, planner=planner, seed=seed + i,
+                              max_iterations=max_iterations, time_limit=time_limit, params=params,
+                              objective_factory=objective_factory)
+        if found:
+            path = found[0].path
+            branches.append(_first_metres(path, max_length) if path_length(path) > max_length else path)
     return branches
 
 

@@ -3,7 +3,7 @@
 They subclass ``ob.OptimizationObjective`` directly: in OMPL 2.0.1 a Python subclass of
 ``StateCostIntegralObjective`` is never dispatched from C++ (it silently becomes path length).
 Set an objective on the ProblemDefinition *before* ``planner.setup()``. Never give one to
-PRM / PRMstar (they deadlock on Python callbacks); see ``registry.objective_support``.
+PRM / PRMstar (they deadlock on Python callbacks); see ``traits.objective_support``.
 """
 
 from __future__ import annotations

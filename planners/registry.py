@@ -1,110 +1,99 @@
-"""OMPL geometric planners by name, and what each can safely do from Python (OMPL 2.0.1).
+"""Planners by name: OMPL's own, registered ones, entry points and ``package.module:Class`` paths.
 
-Verified behaviour this module encodes:
-* PRM / PRMstar run a second thread that calls back into Python; with a Python objective or a
-  Python termination condition they hang forever. They only get C++ (timed) terminations and no
-  Python objective.
-* RRT, RRTConnect, the KPIECE family ignore optimisation objectives; AORRTC is unreliable with
-  Python objectives ("Invalid goal" / zero-length paths). They plan without the objective.
+A planner name (the pipeline's ``planner.name``) is one of
+
+* an OMPL geometric planner: ``RRT``, ``RRTstar``, ``BITstar``, ... (`PLANNERS`);
+* a name given to ``register(name, factory)``, or published by a package in the
+  ``upen_pipeline.planners`` entry-point group (``name = "package.module:factory"``);
+* a path ``package.module:Class`` (or ``package.module:factory``), imported when first used.
+
+A factory is an ``ompl.base.Planner`` subclass or any callable ``f(si) -> ompl.base.Planner``. What a
+planner can do (take an objective, grow one tree, run reproducibly) follows the OMPL planner it is or
+derives from, which `planner_info` finds once per name by building one on a throwaway space
+(see `traits`). Building a planner draws a seed from OMPL's global RNG, so resolve a new name before
+`seed_ompl` (the candidate generators do), never between seeding and solving.
 """
 
 from __future__ import annotations
 
-import warnings
+import importlib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from importlib.metadata import entry_points
 
 from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
+from .params import apply_params
+
 ou.setLogLevel(ou.LOG_NONE)  # OMPL defaults to LOG_DEBUG; planning must be silent
+
+PlannerFactory = Callable[[ob.SpaceInformation], ob.Planner]
+ENTRY_POINT_GROUP = "upen_pipeline.planners"
 
 PLANNERS: dict[str, type] = {
     name: cls
     for name, cls in sorted(vars(og).items())
     if isinstance(cls, type) and issubclass(cls, ob.Planner)
 }
-
-# Planners that minimise the objective set on the problem definition.
-_OPTIMISING = frozenset({"RRTstar", "InformedRRTstar", "SORRTstar", "BITstar", "FMT", "BFMT"})
-# Planners that call Python back from a worker thread and deadlock on the GIL.
-_PYTHON_CALLBACKS_DEADLOCK = frozenset({"PRM", "PRMstar"})
-_UNRELIABLE_WITH_PYTHON_OBJECTIVE = frozenset({"AORRTC"})
-
-_warned_objective: set[str] = set()
+_REGISTERED: dict[str, PlannerFactory] = {}
+_MULTITHREADED = frozenset({"PRM", "PRMstar"})  # OMPL's own specs of its planners (tests check them)
 
 
-def _require_known(name: str) -> type:
-    if name not in PLANNERS:
-        raise ValueError(f"unknown planner {name!r}; valid names: {', '.join(sorted(PLANNERS))}")
-    return PLANNERS[name]
+@dataclass(frozen=True)
+class PlannerInfo:
+    """What a planner name resolves to."""
+
+    name: str
+    factory: PlannerFactory
+    ompl_planner: str | None  # the OMPL planner it is or derives from (None: it derives from none)
+    multithreaded: bool  # OMPL's planner spec: it solves in worker threads
 
 
-def objective_support(name: str) -> bool:
-    """Whether planner `name` can use (and honours) a Python optimisation objective."""
-    _require_known(name)
-    return name in _OPTIMISING
+_INFO: dict[str, PlannerInfo] = {}  # resolved once per name; `register` forgets a replaced one
 
 
-def objective_limitation(name: str) -> str | None:
-    """Why planner `name` is run without a Python objective (None when it can use one)."""
-    _require_known(name)
-    if name in _PYTHON_CALLBACKS_DEADLOCK:
-        return "deadlocks with Python objectives in OMPL 2.0.1"
-    if name in _UNRELIABLE_WITH_PYTHON_OBJECTIVE:
-        return "is unreliable with Python objectives in OMPL 2.0.1"
-    if name not in _OPTIMISING:
-        return "does not optimise an objective"
-    return None
+def register(name: str, factory: PlannerFactory) -> PlannerFactory:
+    """Make `factory` (a Planner subclass or ``f(si) -> Planner``) available as ``planner.name=name``.
 
-
-def use_objective(name: str) -> bool:
-    """objective_support(name), warning once per planner name when the objective is dropped."""
-    reason = objective_limitation(name)
-    if reason is None:
-        return True
-    if name not in _warned_objective:
-        _warned_objective.add(name)
-        warnings.warn(
-            f"planner {name} {reason}: planning without the objective", RuntimeWarning, stacklevel=3
-        )
-    return False
-
-
-def python_objective_settings(name: str) -> dict:
-    """Planner settings that keep a Python objective affordable: RRT*-family planners rewire within a
-    radius instead of their k nearest neighbours (measured ~50x fewer Python cost calls, same paths)."""
-    return {"KNearest": False} if hasattr(_require_known(name), "setKNearest") else {}
-
-
-def python_callbacks_safe(name: str) -> bool:
-    """Whether planner `name` may get Python termination conditions (False: PRM family)."""
-    _require_known(name)
-    return name not in _PYTHON_CALLBACKS_DEADLOCK
-
-
-def termination_condition(
-    name: str, max_iterations: int | None, time_limit: float
-) -> ob.PlannerTerminationCondition:
-    """Stop after `max_iterations` planner iterations or `time_limit` seconds, whichever is first.
-
-    The iteration count is what makes runs reproducible; the time cap guarantees return. For the
-    PRM family only the time cap applies (a Python counter would deadlock), so they are not
-    reproducible.
+    Registering a name again replaces it; OMPL's own names cannot be replaced.
     """
-    if not time_limit > 0:
-        raise ValueError(f"time_limit must be > 0 s, got {time_limit}")
-    timed = ob.timedPlannerTerminationCondition(float(time_limit))
-    if max_iterations is None or not python_callbacks_safe(name):
-        return timed
-    if max_iterations < 1:
-        raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
-    count = [0]
+    if not isinstance(name, str) or not name or ":" in name:
+        raise ValueError(f"planner name {name!r} must be a non-empty string without ':'")
+    if name in PLANNERS:
+        raise ValueError(f"planner name '{name}' is OMPL's own planner; register yours under another name")
+    _check_factory(factory, f"planner '{name}'")
+    _REGISTERED[name] = factory
+    _INFO.pop(name, None)
+    return factory
 
-    def iterations_done() -> bool:  # OMPL evaluates the condition once per iteration
-        count[0] += 1
-        return count[0] > max_iterations
 
-    return ob.plannerOrTerminationCondition(ob.PlannerTerminationCondition(iterations_done), timed)
+def planner_names() -> list[str]:
+    """Every registered name, OMPL's and the registered ones (entry points included), sorted."""
+    _load_entry_points()
+    return sorted({*PLANNERS, *_REGISTERED})
+
+
+def planner_info(name: str) -> PlannerInfo:
+    """The factory of planner `name` and the OMPL planner it derives from, or a one-line ValueError."""
+    if name in PLANNERS:  # known without building one: OMPL's seeds stay untouched
+        return PlannerInfo(name, PLANNERS[name], name, name in _MULTITHREADED)
+    info = _INFO.get(name)
+    if info is None:
+        info = _INFO[name] = _describe(name, _factory(name))
+    return info
+
+
+def probe_planner(name: str, params: Mapping[str, object] | None = None) -> None:
+    """Build planner `name` with `params` on a throwaway space: every error a real run would meet in
+    making it (unknown name, unknown or bad parameter) is raised here, before any planning."""
+    info = planner_info(name)
+    if not params:
+        return  # resolving the name was the whole check
+    planner = _build(name, info.factory, _probe_space_information())
+    apply_params(planner, params or {}, planner_name=name)
+    _settle(planner)
 
 
 def make_planner(
@@ -112,14 +101,17 @@ def make_planner(
     si: ob.SpaceInformation,
     range_m: float | None = None,
     goal_bias: float | None = None,
+    params: Mapping[str, object] | None = None,
     **settings,
 ) -> ob.Planner:
     """A new planner `name` on `si`; range / goal bias are set when the planner has them.
 
     Extra keyword settings call the planner's own setters, e.g. ``KNearest=False`` calls
-    ``setKNearest(False)`` (an unknown setting is a ValueError listing the planner's setters).
+    ``setKNearest(False)`` (an unknown setting is a ValueError listing the planner's setters). Then
+    `params`, OMPL parameters by their declared names (``{"range": 0.4, "rewire_factor": 1.5}``),
+    are set last: they win over everything the caller chose.
     """
-    planner = _require_known(name)(si)
+    planner = _build(name, planner_info(name).factory, si)
     if range_m is not None and hasattr(planner, "setRange"):
         if not range_m > 0:
             raise ValueError(f"range_m must be > 0 m, got {range_m}")
@@ -134,6 +126,7 @@ def make_planner(
             known = sorted(a[3:] for a in dir(planner) if a.startswith("set") and len(a) > 3)
             raise ValueError(f"planner {name} has no setting {key!r}; settings: {', '.join(known)}")
         setter(value)
+    apply_params(planner, params or {}, planner_name=name)
     return planner
 
 
@@ -145,3 +138,104 @@ def seed_ompl(seed: int) -> None:
     if not 0 <= int(seed) < 2**32 - 1:
         raise ValueError(f"seed must be an integer in [0, 2**32 - 1), got {seed}")
     ou.RNG.setSeed(int(seed) + 1)
+
+
+# ---------------------------------------------------------------------------------- resolution
+def _describe(name: str, factory: PlannerFactory) -> PlannerInfo:
+    """Build one on a throwaway space: the OMPL planner in its class's ancestry and OMPL's spec."""
+    probe = _build(name, factory, _probe_space_information())
+    base = next((c.__name__ for c in type(probe).__mro__ if PLANNERS.get(c.__name__) is c), None)
+    specs = dict(line.split(":", 1) for line in probe.printProperties().splitlines() if ":" in line)
+    _settle(probe)
+    return PlannerInfo(name, factory, base, specs.get("Multithreaded", "").strip() == "Yes")
+
+
+def _valid_names() -> str:
+    return f"valid: {', '.join(planner_names())}, or package.module:Class"
+
+
+def _factory(name: str) -> PlannerFactory:
+    if not isinstance(name, str):
+        raise ValueError(f"planner.name must be a string, got {name!r}")  # noqa: TRY004
+    if name in PLANNERS:
+        return PLANNERS[name]
+    if ":" in name:
+        return _import(name)
+    if name not in _REGISTERED:
+        _load_entry_points()
+    if name not in _REGISTERED:
+        raise ValueError(f"unknown planner.name '{name}'; {_valid_names()}")
+    return _REGISTERED[name]
+
+
+def _import(path: str) -> PlannerFactory:
+    """The object `package.module:attribute` names, checked to be a planner class or factory."""
+    module_name, _, attribute = path.partition(":")
+    try:
+        target = importlib.import_module(module_name)
+    except Exception as e:  # noqa: BLE001 -- any failure to import is the user's path, said in one line
+        raise ValueError(f"planner.name '{path}': cannot import '{module_name}' ({_first_line(e)}); "
+                         f"{_valid_names()}") from None
+    for part in attribute.split("."):
+        if not part or not hasattr(target, part):
+            raise ValueError(f"planner.name '{path}': '{module_name}' has no '{attribute}'; {_valid_names()}")
+        target = getattr(target, part)
+    _check_factory(target, f"planner.name '{path}'")
+    return target
+
+
+def _check_factory(factory, what: str) -> None:
+    if isinstance(factory, type) and not issubclass(factory, ob.Planner):
+        raise ValueError(f"{what}: {factory.__qualname__} is not an ompl.base.Planner subclass; "
+                         f"{_valid_names()}")
+    if not callable(factory):
+        raise ValueError(f"{what} is a {type(factory).__name__}, neither an ompl.base.Planner subclass nor "
+                         f"a factory f(si) -> Planner; {_valid_names()}")
+
+
+def _load_entry_points() -> None:
+    for entry in entry_points(group=ENTRY_POINT_GROUP):
+        if entry.name in _REGISTERED or entry.name in PLANNERS:
+            continue
+        try:
+            factory = entry.load()
+        except Exception as e:  # noqa: BLE001 -- a broken plugin is named, in one line
+            raise ValueError(f"planner entry point '{entry.name}' ({entry.value}) cannot be loaded: "
+                             f"{_first_line(e)}") from None
+        register(entry.name, factory)
+
+
+def _first_line(error: Exception) -> str:
+    text = str(error).strip()
+    return f"{type(error).__name__}: {text.splitlines()[0]}" if text else type(error).__name__
+
+
+def _build(name: str, factory: PlannerFactory, si: ob.SpaceInformation) -> ob.Planner:
+    try:
+        planner = factory(si)
+    except Exception as e:  # noqa: BLE001 -- not a planner factory after all; the cause stays chained
+        raise ValueError(f"planner.name '{name}': calling it with a SpaceInformation failed "
+                         f"({_first_line(e)}); {_valid_names()}") from e
+    if not isinstance(planner, ob.Planner):
+        raise ValueError(f"planner.name '{name}': its factory returned {type(planner).__name__}, not an "
+                         f"ompl.base.Planner; {_valid_names()}")
+    return planner
+
+
+def _probe_space_information() -> ob.SpaceInformation:
+    """A set-up unit square, free everywhere: enough to build and set up any geometric planner."""
+    space = ob.RealVectorStateSpace(2)
+    bounds = ob.RealVectorBounds(2)
+    bounds.setLow(0.0)
+    bounds.setHigh(1.0)
+    space.setBounds(bounds)
+    si = ob.SpaceInformation(space)
+    si.setStateValidityChecker(lambda state: True)
+    si.setup()
+    return si
+
+
+def _settle(planner: ob.Planner) -> None:
+    """Set a probe up before it is dropped: OMPL 2.0.1's AORRTC crashes when destroyed un-set-up."""
+    planner.setProblemDefinition(ob.ProblemDefinition(planner.getSpaceInformation()))
+    planner.setup()

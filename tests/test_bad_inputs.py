@@ -50,8 +50,8 @@ def metrics(results):
     ("robot.turn_deg=0", "bad value for 'robot.turn_deg': Input should be greater than 0"),
     ("robot.turn_deg=190", "bad value for 'robot.turn_deg': Input should be less than or equal to 180"),
     ("robot.forward_step=1.5", "bad value for 'robot.forward_step': Input should be less than or equal to 1"),
-    ("sensor.width=16", "bad value for 'sensor.width': Input should be greater than or equal to 32"),
-    ("sensor.height=31", "bad value for 'sensor.height': Input should be greater than or equal to 32"),
+    ("sensor.width=8", "bad value for 'sensor.width': Input should be greater than or equal to 16"),
+    ("sensor.height=15", "bad value for 'sensor.height': Input should be greater than or equal to 16"),
     ("mapping.global_shape=[0, 0]", "global_shape [0, 0] must be at least crop_shape [160, 160] on each"),
     ("mapping.global_shape=[768, 100]", "global_shape [768, 100] must be at least crop_shape [160, 160]"),
     ("mapping.crop_shape=[0, 160]", "crop_shape [0, 160] must have sides >= 1"),
@@ -69,10 +69,10 @@ def test_meaningless_config_values_are_one_error_line(override, message, tmp_pat
 
 def test_every_default_and_the_paper_limits_stay_valid():
     Config()
-    limits = ["robot.turn_deg=180", "robot.forward_step=1.0", "sensor.width=32", "sensor.height=32",
+    limits = ["robot.turn_deg=180", "robot.forward_step=1.0", "sensor.width=16", "sensor.height=16",
               "mapping.global_shape=[160, 160]", "planner.time_limit=60"]
     cfg = load_config("explore", limits)
-    assert (cfg.robot.turn_deg, cfg.sensor.width, cfg.mapping.global_shape) == (180.0, 32, (160, 160))
+    assert (cfg.robot.turn_deg, cfg.sensor.width, cfg.mapping.global_shape) == (180.0, 16, (160, 160))
 
 
 def test_include_that_is_not_a_name_is_one_error_line(tmp_path, capsys):

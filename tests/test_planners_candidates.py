@@ -1,4 +1,4 @@
-"""planners.candidates and planners.registry: diverse, valid, reproducible candidate paths."""
+"""planners.candidates, .registry and .traits: diverse, valid, reproducible candidate paths."""
 
 import json
 import subprocess
@@ -9,8 +9,14 @@ import numpy as np
 import pytest
 from ompl import base as ob
 
-from planners import registry
-from planners.candidates import exploration_branches, pairwise_hausdorff, path_diversity, paths_to_goal
+from planners import registry, traits
+from planners.candidates import (
+    exploration_branches,
+    pairwise_hausdorff,
+    path_diversity,
+    paths_to_goal,
+    ring_goal_branches,
+)
 from planners.objectives import information_objective, risk_length_objective
 from planners.paths import path_cells, path_length
 from planners.space import GridPlanningSpace
@@ -135,6 +141,24 @@ def test_exploration_needs_a_tree_planner(room_space):
         exploration_branches(room_space, (5.0, 5.0), planner="RRTConnect", seed=0)
 
 
+def test_ring_goal_branches_serve_planners_without_a_tree(door_space):
+    # RRTConnect grows two trees: its goal-free candidates are paths to goals on a ring, cut at 2.5 m.
+    a = ring_goal_branches(door_space, (4.5, 3.0), k=8, max_length=2.5, seed=5, planner="RRTConnect")
+    b = ring_goal_branches(door_space, (4.5, 3.0), k=8, max_length=2.5, seed=5, planner="RRTConnect")
+    c = ring_goal_branches(door_space, (4.5, 3.0), k=8, max_length=2.5, seed=6, planner="RRTConnect")
+    assert 4 <= len(a) <= 8 and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not all(np.array_equal(x, y) for x, y in zip(a, c, strict=False))
+    for branch in a:
+        np.testing.assert_array_equal(branch[0], [4.5, 3.0])
+        assert path_length(branch) <= 2.5 + 1e-9
+        _assert_valid_path(door_space, branch)
+        assert (branch[:, 0] < 4.9).all()  # goals beyond the wall are 3 m round by the door: cut before it
+    with pytest.raises(ValueError, match="inner must be in"):
+        ring_goal_branches(door_space, (4.5, 3.0), inner=1.5)
+    with pytest.raises(ValueError, match="start_xy"):
+        ring_goal_branches(door_space, (14.5, 3.0))
+
+
 def test_path_diversity_measures_separation():
     line = np.array([[0.0, 0.0], [4.0, 0.0]])
     assert path_diversity([line, line.copy()]) == 0.0
@@ -148,7 +172,7 @@ def test_registry_lists_planners_and_rejects_unknown_names():
     assert all(issubclass(c, ob.Planner) for c in registry.PLANNERS.values())
     with pytest.raises(ValueError) as err:
         registry.make_planner("RRTsharp", None)
-    assert ", ".join(sorted(registry.PLANNERS)) in str(err.value)
+    assert ", ".join(registry.planner_names()) in str(err.value) and "\n" not in str(err.value)
 
 
 def test_make_planner_applies_settings_it_has(door_space):
@@ -162,13 +186,13 @@ def test_make_planner_applies_settings_it_has(door_space):
 
 
 def test_objective_support():
-    assert registry.objective_support("RRTstar") and registry.objective_support("BITstar")
-    assert not registry.objective_support("PRM") and not registry.objective_support("PRMstar")
-    assert not registry.objective_support("RRT") and not registry.objective_support("RRTConnect")
+    assert traits.objective_support("RRTstar") and traits.objective_support("BITstar")
+    assert not traits.objective_support("PRM") and not traits.objective_support("PRMstar")
+    assert not traits.objective_support("RRT") and not traits.objective_support("RRTConnect")
 
 
 def test_unusable_objective_is_dropped_with_one_warning(door_space):
-    registry._warned_objective.discard("RRTConnect")
+    traits._warned_objective.discard("RRTConnect")
 
     def factory(si):
         return risk_length_objective(si, np.zeros((N, N)), (0.0, 0.0), RES)

@@ -434,6 +434,21 @@ def test_install_copies_weights_metrics_and_card(tmp_path):
     assert not (tmp_path / "other").exists()  # nothing copied when the run is incomplete
 
 
+def test_install_of_a_finished_run_ships_it_without_training_again(tmp_path, monkeypatch):
+    import functools
+
+    from upen_pipeline.cli import train as train_cli
+
+    run = RunDirectory(tmp_path / "run")
+    run.root.mkdir()
+    for path, text in ((run.weights, b"weights"), (run.metrics, b"{}"), (run.card, b"# card")):
+        path.write_bytes(text)
+    monkeypatch.setattr(train_cli, "install", functools.partial(install, target_dir=tmp_path / "package"))
+    monkeypatch.setattr(train_cli, "generate_split", lambda *a, **k: pytest.fail("must not make data or train"))
+    assert train_cli.main(["--out", str(run.root), "--install", "--quiet"]) == 0
+    assert (tmp_path / "package" / run.weights.name).read_bytes() == b"weights"
+
+
 @pytest.mark.slow
 def test_parallel_generation_matches_serial(tmp_path):
     shards = {}

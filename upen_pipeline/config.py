@@ -39,8 +39,8 @@ class SceneConfig(_Section):
 
 
 class SensorConfig(_Section):
-    width: int = Field(256, ge=32)  # smaller images leave too few pixels to map from
-    height: int = Field(256, ge=32)
+    width: int = Field(256, ge=16)  # smaller images leave too few pixels to map from (8x8 maps 0.2 m^2)
+    height: int = Field(256, ge=16)
     hfov_deg: float = Field(90.0, gt=1.0, lt=179.0)
     camera_height: float = Field(1.25, gt=0.0)
     min_depth: float = Field(0.0, ge=0.0)
@@ -125,6 +125,13 @@ class PlannerConfig(_Section):
     # occupancy risk). "auto": the ensemble's cost for planners that optimise one, else length.
     # Planners that cannot take an objective plan without it and say so in the results.
     objective: Literal["auto", "length", "ensemble"] = "auto"
+    # OMPL parameters of the planner by their declared names (range, goal_bias, rewire_factor, ...),
+    # set after the pipeline's own range and goal bias: these win. Names and values (numbers, true / false)
+    # are checked against the planner when the run is configured.
+    params: dict[str, object] = Field(default_factory=dict)
+    # Exploration candidates: branches of one tree from the agent ("tree"), or paths to goals spread
+    # on a ring ("goals"); "auto": tree for the planners that grow one (RRT, RRTstar, KPIECE1, ...).
+    candidates_from: Literal["auto", "tree", "goals"] = "auto"
 
 
 class PolicyConfig(_Section):

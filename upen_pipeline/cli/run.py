@@ -38,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", choices=TASKS, default=None)
     p.add_argument("--method", choices=method_names(), default=None)
     p.add_argument("--planner", default=None,
-                   help="any OMPL geometric planner by name (RRT, RRTstar, BITstar, ...)")
+                   help="an OMPL planner (RRT, RRTstar, BITstar, ...), a registered name or module:Class")
     p.add_argument("--scenes", default=None,
                    help="test | val | train | split:index | floor-plan PATH or GLOB")
     p.add_argument("--episode-file", default=None,

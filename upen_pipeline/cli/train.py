@@ -1,7 +1,7 @@
 """`upen-train` (`python -m upen_pipeline.cli.train`): predictor training data, the ensemble, its model card.
 
     python -m upen_pipeline.cli.train --config train [--out runs/train] [--workers 2] [--max-minutes 30]
-    python -m upen_pipeline.cli.train --install             # ... and ship the result in the package
+    python -m upen_pipeline.cli.train --install             # ship the run's result (training first if unfinished)
     python -m upen_pipeline.cli.train --evaluate [--weights path.safetensors]
 
 Everything goes into the run directory (--out): weights, metrics.json, MODEL_CARD.md and the member
@@ -125,6 +125,10 @@ def _main(argv: list[str] | None) -> int:
     cfg, tcfg = load_train_config(args.config, _overrides(args))
     run = RunDirectory(Path(args.out))
     run.check_outside(PACKAGE_WEIGHTS_DIR)
+    if args.install and run.finished and not (args.evaluate or args.fresh):
+        # Ship what the run made (and its card describes); training again would change it.
+        print(json.dumps({"run": str(run.root), "installed": [str(p) for p in install(run)]}))
+        return 0
     started = time.perf_counter()
     val_paths = generate_split("val", tcfg.val_scenes, cfg, tcfg, progress=not args.quiet)
     if args.evaluate:

@@ -205,13 +205,14 @@ def _format_cell(cell, digits: int) -> str:
 
 
 def _method_rank(run: Run, order: Sequence[str] = ()) -> tuple:
-    """Methods named in `order` first, in that order; then the registry's, those that predict last."""
+    """Methods named in `order` first, in that order; then in the registry's order (baselines first),
+    unregistered names last."""
     if run.method in order:
         place = (0, order.index(run.method))
     else:
-        names, method = method_names(), registered_method(run.method)
-        place = (1, method is None, method is not None and method.predictor,
-                 names.index(run.method) if run.method in names else 0, run.method)
+        names = method_names()
+        index = names.index(run.method) if run.method in names else 0
+        place = (1, run.method not in names, index, run.method)
     return (*place, run.planner != DEFAULT_PLANNER, run.planner)
 
 
@@ -221,9 +222,10 @@ def _setting_rank(setting: str) -> tuple:
 
 
 # What may differ between the runs of one row: the keys that name the row, and (prefixes of) the keys
-# that pick a run's column group: the setting (noise, pose source), Table III also the episode set.
+# that pick a run's column group: the setting (noise, pose source, whether the true pose is observed),
+# Table III also the episode set.
 ROW_KEYS = ("policy.method", "planner.name")
-SETTING_KEYS = ("noise.", "slam.", "sensor.depth_noise", "sensor.depth_dropout")
+SETTING_KEYS = ("noise.", "slam.", "sensor.depth_noise", "sensor.depth_dropout", "sensor.pose_observation")
 
 
 def _check_row(first: Run, run: Run, column_keys: Sequence[str]) -> None:

@@ -66,10 +66,9 @@ def run_settings(config: str | Path | None = None, task: str | None = None,
     if task == "explore":
         cfg.eval.episode_set = "explore"
     get_method(cfg.policy.method, task)
-    from planners import PLANNERS
+    from planners import check_planner
 
-    if cfg.planner.name not in PLANNERS:
-        raise ValueError(f"unknown planner '{cfg.planner.name}'; valid: {', '.join(sorted(PLANNERS))}")
+    check_planner(cfg.planner.name, cfg.planner.params, cfg.planner.candidates_from)
     return cfg
 
 

@@ -47,7 +47,8 @@ def summarize(results: list[dict], config, command: str = "") -> dict:
 
 def decisions(results: list[dict]) -> dict:
     """What decided the plans over all episodes: replans per mode (and shares), how often sigma
-    changed the chosen point-goal path, and which objective the planner minimised."""
+    changed the chosen point-goal path, which objective the planner minimised, where exploration
+    candidates came from (tree / goals) and whether the planner was reproducible (false for PRM)."""
     modes: dict[str, int] = {}
     for r in results:
         for mode, count in (r.get("plan_modes") or {}).items():
@@ -61,6 +62,12 @@ def decisions(results: list[dict]) -> dict:
     objectives = sorted({r["planner_objective"] for r in results if "planner_objective" in r})
     if objectives:
         out["planner_objective"] = objectives
+    sources = sorted({r["candidates_from"] for r in results if "candidates_from" in r})
+    if sources:
+        out["candidates_from"] = sources
+    flags = [r["planner_deterministic"] for r in results if "planner_deterministic" in r]
+    if flags:
+        out["planner_deterministic"] = all(flags)
     return out
 
 

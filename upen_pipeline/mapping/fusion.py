@@ -196,69 +196,34 @@ class ObservedMap:
         )
 
 
-class EnsembleMaps:
-    """Per-member global maps of the ensemble's predictions, fused in log-odds; mean and variance.
+class MemberMaps:
+    """The reading side of per-member maps, shared by every fusion: beliefs, mean and variance.
 
-    Parameters
-    ----------
-    global_spec : the global map grid (same frame as the poses given to `update`).
-    config : prediction_weight, prediction_clamp (and members when `members` is None).
-    members : ensemble size N.
-    observed : the ObservedMap whose log-odds are added to every member's belief (None: predictions only).
+    Subclasses hold `spec`, `members`, `observed`, `predicted`, `touched` and define `_beliefs(sub)`:
+    the (N, 3, h, w) member beliefs on a window inside the known part.
     """
 
-    def __init__(
-        self,
-        global_spec: GridSpec,
-        config: PredictorConfig,
-        members: int | None = None,
-        observed: ObservedMap | None = None,
-    ):
+    def __init__(self, global_spec: GridSpec, config: PredictorConfig, members: int | None,
+                 observed: ObservedMap | None):
         members = config.members if members is None else int(members)
         if members < 1:
             raise ValueError(f"members must be >= 1, got {members}")
-        if observed is not None:
-            if observed.spec != global_spec:
-                raise ValueError(f"observed map spec {observed.spec} differs from global_spec {global_spec}")
-            if config.prediction_clamp >= observed.config.logodds_clamp:
-                raise ValueError(
-                    f"prediction_clamp ({config.prediction_clamp}) must be < mapping.logodds_clamp "
-                    f"({observed.config.logodds_clamp}) so observations dominate predictions"
-                )
+        if observed is not None and observed.spec != global_spec:
+            raise ValueError(f"observed map spec {observed.spec} differs from global_spec {global_spec}")
         self.spec, self.config, self.members, self.observed = global_spec, config, members, observed
-        self.logodds = np.zeros((members, 3, *global_spec.shape), dtype=np.float32)
         self.predicted = np.zeros(global_spec.shape, dtype=bool)
         self.touched = _TouchedBox()
 
-    def update(self, member_probs, pose, order: int = 1, weight: float = 1.0) -> Window:
-        """Fuse the members' egocentric predictions (N, 3, h, w) made at `pose`; returns the window.
-
-        `weight`: how many predictions this one stands for (re-anchoring replays one for several)."""
+    def _check_prediction(self, member_probs) -> np.ndarray:
         member_probs = _check_probs(member_probs, "member_probs")
         if member_probs.ndim != 4 or member_probs.shape[0] != self.members:
             raise ValueError(
                 f"member_probs must have shape ({self.members}, 3, h, w), got {member_probs.shape}"
             )
-        n, _, h, w = member_probs.shape
-        # Evidence only matters up to a per-cell constant (the fuse renormalises by the max), so two
-        # log-ratios against class 0 carry all of it: a third fewer channels to resample. Logs are
-        # taken on the small patch, then resampled (linear, so the ratios stay exact).
-        logp = np.log(np.maximum(np.asarray(member_probs, dtype=np.float32), _EPS))
-        ratios = (logp[:, 1:] - logp[:, :1]).reshape(n * 2, h, w)
-        rows, cols, resampled, valid = paste_window(ratios, pose, self.spec, order)
-        if valid.any():
-            window = self.logodds[:, :, rows, cols]  # a view: fused in place
-            # Cells outside the footprint get 0 evidence; renormalising normalised log-odds is a no-op.
-            w = self.config.prediction_weight * weight
-            window[:, 1:] += np.float32(w) * resampled.reshape(n, 2, *valid.shape)
-            window -= window.max(axis=1, keepdims=True)
-            np.clip(window, -self.config.prediction_clamp, 0.0, out=window)
-            self.predicted[rows, cols] |= valid
-            self.touched.add(rows, cols)
-        return rows, cols
+        return member_probs
 
     def member_probabilities(self, window: Window | None = None) -> np.ndarray:
-        """(N, 3, H, W) float32 beliefs softmax(l_obs + l_pred_i); (1, 0, 0) where neither exists."""
+        """(N, 3, H, W) float32 member beliefs; (1, 0, 0) where neither observed nor predicted."""
         window = window or _full(self.spec)
         shape = (window[0].stop - window[0].start, window[1].stop - window[1].start)
         probs = np.empty((self.members, 3, *shape), dtype=np.float32)
@@ -300,6 +265,56 @@ class EnsembleMaps:
 
     def _known_part(self, window: Window) -> Window | None:
         return self.touched.within(*window, self.observed.touched if self.observed is not None else None)
+
+
+class EnsembleMaps(MemberMaps):
+    """Per-member global maps of the ensemble's predictions, fused in log-odds; mean and variance.
+
+    Parameters
+    ----------
+    global_spec : the global map grid (same frame as the poses given to `update`).
+    config : prediction_weight, prediction_clamp (and members when `members` is None).
+    members : ensemble size N.
+    observed : the ObservedMap whose log-odds are added to every member's belief (None: predictions only).
+    """
+
+    def __init__(
+        self,
+        global_spec: GridSpec,
+        config: PredictorConfig,
+        members: int | None = None,
+        observed: ObservedMap | None = None,
+    ):
+        super().__init__(global_spec, config, members, observed)
+        if observed is not None and config.prediction_clamp >= observed.config.logodds_clamp:
+            raise ValueError(
+                f"prediction_clamp ({config.prediction_clamp}) must be < mapping.logodds_clamp "
+                f"({observed.config.logodds_clamp}) so observations dominate predictions"
+            )
+        self.logodds = np.zeros((self.members, 3, *global_spec.shape), dtype=np.float32)
+
+    def update(self, member_probs, pose, order: int = 1, weight: float = 1.0) -> Window:
+        """Fuse the members' egocentric predictions (N, 3, h, w) made at `pose`; returns the window.
+
+        `weight`: how many predictions this one stands for (re-anchoring replays one for several)."""
+        member_probs = self._check_prediction(member_probs)
+        n, _, h, w = member_probs.shape
+        # Evidence only matters up to a per-cell constant (the fuse renormalises by the max), so two
+        # log-ratios against class 0 carry all of it: a third fewer channels to resample. Logs are
+        # taken on the small patch, then resampled (linear, so the ratios stay exact).
+        logp = np.log(np.maximum(np.asarray(member_probs, dtype=np.float32), _EPS))
+        ratios = (logp[:, 1:] - logp[:, :1]).reshape(n * 2, h, w)
+        rows, cols, resampled, valid = paste_window(ratios, pose, self.spec, order)
+        if valid.any():
+            window = self.logodds[:, :, rows, cols]  # a view: fused in place
+            # Cells outside the footprint get 0 evidence; renormalising normalised log-odds is a no-op.
+            w = self.config.prediction_weight * weight
+            window[:, 1:] += np.float32(w) * resampled.reshape(n, 2, *valid.shape)
+            window -= window.max(axis=1, keepdims=True)
+            np.clip(window, -self.config.prediction_clamp, 0.0, out=window)
+            self.predicted[rows, cols] |= valid
+            self.touched.add(rows, cols)
+        return rows, cols
 
     def _beliefs(self, sub: Window) -> np.ndarray:
         rows, cols = sub

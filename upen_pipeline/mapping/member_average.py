@@ -24,47 +24,30 @@ from upen_pipeline.config import PredictorConfig
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.mapping.fusion import (
     _UNKNOWN,
+    MemberMaps,
     ObservedMap,
-    _check_probs,
-    _full,
-    _local,
     _softmax,
-    _TouchedBox,
 )
 from upen_pipeline.mapping.grid import paste_window
 
 Window = tuple[slice, slice]
 
 
-class AveragedEnsembleMaps:
-    """Member maps as running averages of predicted (occupied, free) probabilities; mean and variance.
-
-    The same interface as `fusion.EnsembleMaps`: `update`, `member_probabilities`, `mean`,
-    `variance`, `mean_and_variance`, `predicted`, `touched`.
-    """
+class AveragedEnsembleMaps(MemberMaps):
+    """Member maps as running averages of predicted (occupied, free) probabilities; mean and variance
+    (the reading side is `fusion.MemberMaps`, shared with the log-odds maps)."""
 
     def __init__(self, global_spec: GridSpec, config: PredictorConfig, members: int | None = None,
                  observed: ObservedMap | None = None):
-        members = config.members if members is None else int(members)
-        if members < 1:
-            raise ValueError(f"members must be >= 1, got {members}")
-        if observed is not None and observed.spec != global_spec:
-            raise ValueError(f"observed map spec {observed.spec} differs from global_spec {global_spec}")
-        self.spec, self.config, self.members, self.observed = global_spec, config, members, observed
-        self.average = np.zeros((members, 2, *global_spec.shape), dtype=np.float32)  # P(occupied), P(free)
+        super().__init__(global_spec, config, members, observed)
+        self.average = np.zeros((self.members, 2, *global_spec.shape), np.float32)  # P(occupied), P(free)
         self.weight = np.zeros(global_spec.shape, dtype=np.float32)
-        self.predicted = np.zeros(global_spec.shape, dtype=bool)
-        self.touched = _TouchedBox()
 
     def update(self, member_probs, pose, order: int = 1, weight: float = 1.0) -> Window:
         """Average the members' egocentric predictions (N, 3, h, w) made at `pose` into their maps.
 
         `weight`: how many predictions this one stands for (re-anchoring replays one for several)."""
-        member_probs = _check_probs(member_probs, "member_probs")
-        if member_probs.ndim != 4 or member_probs.shape[0] != self.members:
-            raise ValueError(
-                f"member_probs must have shape ({self.members}, 3, h, w), got {member_probs.shape}"
-            )
+        member_probs = self._check_prediction(member_probs)
         n, _, h, w = member_probs.shape
         # Bilinear resampling keeps each distribution summing to 1, so two channels carry all of it.
         patch = np.asarray(member_probs[:, 1:], dtype=np.float32).reshape(n * 2, h, w)
@@ -79,35 +62,6 @@ class AveragedEnsembleMaps:
             self.predicted[rows, cols] |= valid
             self.touched.add(rows, cols)
         return rows, cols
-
-    def member_probabilities(self, window: Window | None = None) -> np.ndarray:
-        """(N, 3, H, W) float32 beliefs: the observations where observed, else each member's average."""
-        window = window or _full(self.spec)
-        shape = (window[0].stop - window[0].start, window[1].stop - window[1].start)
-        probs = np.empty((self.members, 3, *shape), dtype=np.float32)
-        probs[:] = _UNKNOWN[None, :, None, None]
-        sub = self._known_part(window)
-        if sub is not None:
-            local = _local(sub, window)
-            probs[:, :, local[0], local[1]] = self._beliefs(sub)
-        return probs
-
-    def mean(self, window: Window | None = None) -> np.ndarray:
-        """(3, H, W) average over members of their probability maps."""
-        return self.member_probabilities(window).mean(axis=0)
-
-    def variance(self, window: Window | None = None) -> np.ndarray:
-        """(H, W) unbiased (ddof=1) variance across members of P(occupied)."""
-        return self.mean_and_variance(window)[1]
-
-    def mean_and_variance(self, window: Window | None = None) -> tuple[np.ndarray, np.ndarray]:
-        if self.members < 2:
-            raise ValueError(f"variance across members needs >= 2 members, this ensemble has {self.members}")
-        beliefs = self.member_probabilities(window)
-        return beliefs.mean(axis=0), beliefs[:, 1].var(axis=0, ddof=1)
-
-    def _known_part(self, window: Window) -> Window | None:
-        return self.touched.within(*window, self.observed.touched if self.observed is not None else None)
 
     def _beliefs(self, sub: Window) -> np.ndarray:
         rows, cols = sub

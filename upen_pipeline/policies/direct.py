@@ -22,7 +22,7 @@ class DirectPolicy(Policy):
                            self.occupied_threshold)
         paths = paths_to_goal(space, pose[:2], goal, k=p.candidates, planner=p.planner, seed=seed,
                               max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
-                              goal_bias=p.goal_bias)
+                              goal_bias=p.goal_bias, params=p.planner_params)
         paths = [c.path for c in paths]
         if not paths:
             return None

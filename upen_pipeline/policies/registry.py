@@ -127,10 +127,17 @@ def _upen_pointnav(config: Config, method: Method) -> Policy:
     return UpenPointNav(method.upen_params(config), config.robot.radius, config.planner.occupied_threshold)
 
 
-register(Method("upen", {"explore": _explore_with(_upen_explore), "pointnav": _pointnav_with(_upen_pointnav)},
-                predictor=True, label="UPEN",
-                summary="exploration: highest mean ensemble variance; "
-                        "point-goal: lowest mu - a1*sigma + a2*d"))
+# Baselines first, then the UPEN family: the order reports list methods in.
+register(Method("random", {"explore": _explore_with(_random)}, label="Random walk",
+                summary="a random-walk reference"))
+register(Method("fbe-observed", {"explore": _explore_with(None)}, label="FBE (observed map)",
+                summary="frontier-based exploration on the observed map only"))
+register(Method("fbe", {"explore": _explore_with(None, frontiers_on_belief=True)}, predictor=True,
+                label="FBE",
+                summary="frontier-based exploration on the same predicted maps as UPEN "
+                        "(the paper's baseline)"))
+register(Method("direct", {"pointnav": _pointnav_with(None)}, label="Direct",
+                summary="point-goal on the observed map, unknown = free"))
 register(Method("upen-occ", {"pointnav": _pointnav_with(_upen_pointnav)}, predictor=True,
                 params={"a1": 0.0, "a2": 0.0}, label="UPEN-Occ", summary="point-goal on occupancy alone"))
 register(Method("upen-greedy", {"pointnav": _pointnav_with(_upen_pointnav)}, predictor=True,
@@ -138,13 +145,7 @@ register(Method("upen-greedy", {"pointnav": _pointnav_with(_upen_pointnav)}, pre
 register(Method("upen-random", {"explore": _explore_with(_upen_explore)}, predictor=True,
                 params={"scores": "random"}, label="UPEN-Random",
                 summary="UPEN's exploration candidates ranked at random: what the objective adds"))
-register(Method("fbe", {"explore": _explore_with(None, frontiers_on_belief=True)}, predictor=True,
-                label="FBE",
-                summary="frontier-based exploration on the same predicted maps as UPEN "
-                        "(the paper's baseline)"))
-register(Method("fbe-observed", {"explore": _explore_with(None)}, label="FBE (observed map)",
-                summary="frontier-based exploration on the observed map only"))
-register(Method("direct", {"pointnav": _pointnav_with(None)}, label="Direct",
-                summary="point-goal on the observed map, unknown = free"))
-register(Method("random", {"explore": _explore_with(_random)}, label="Random walk",
-                summary="a random-walk reference"))
+register(Method("upen", {"explore": _explore_with(_upen_explore), "pointnav": _pointnav_with(_upen_pointnav)},
+                predictor=True, label="UPEN",
+                summary="exploration: highest mean ensemble variance; "
+                        "point-goal: lowest mu - a1*sigma + a2*d"))

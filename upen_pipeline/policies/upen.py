@@ -12,12 +12,15 @@ configuration only: upen-occ (a1 = a2 = 0) and upen-greedy (a1 = 0).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from planners import (
     GridPlanningSpace,
+    candidate_source,
+    check_planner,
+    deterministic,
     exploration_branches,
     information_objective,
     objective_support,
@@ -25,6 +28,7 @@ from planners import (
     path_length,
     paths_to_goal,
     point_at_distance,
+    ring_goal_branches,
     risk_length_objective,
 )
 from upen_pipeline.geometry import GridSpec
@@ -49,20 +53,25 @@ class UpenParams:
     objective: str = "length"  # "ensemble": optimising planners minimise a cost built from the maps
     explore_far: bool = True  # nothing uncertain within a branch: paths to the most uncertain places
     scores: str = "uncertainty"  # "random": random path scores (the upen-random ablation)
+    planner_params: dict = field(default_factory=dict)  # OMPL parameters by name, set after range, goal bias
+    candidates_from: str = "auto"  # exploration candidates: "tree", "goals" or "auto" (tree where it grows)
 
     @classmethod
     def from_config(cls, config, **overrides) -> UpenParams:
         """The weights and planner settings of `config`.
 
-        `overrides` are a method's own (upen-occ: a1 = a2 = 0).
+        `overrides` are a method's own (upen-occ: a1 = a2 = 0). A planner that cannot be made as
+        configured (name, OMPL parameters, candidates_from) is a one-line ValueError here.
         """
         p, policy = config.planner, config.policy
+        check_planner(p.name, p.params, p.candidates_from)
         values = {
             "a1": policy.a1, "a2": policy.a2, "candidates": p.candidates, "planner": p.name,
             "branch_length": policy.branch_length, "stg_distance": policy.stg_distance,
             "min_uncertainty": policy.min_uncertainty, "range_m": p.step_cells * config.mapping.resolution,
             "goal_bias": p.goal_bias, "max_iterations": p.max_iterations, "time_limit": p.time_limit,
             "objective": resolve_objective(p.objective, p.name), "explore_far": policy.explore_far,
+            "planner_params": dict(p.params), "candidates_from": p.candidates_from,
         }
         return cls(**{**values, **overrides})
 
@@ -125,14 +134,6 @@ def uncertainty_peaks(variance: np.ndarray, spec: GridSpec, pose, k: int, floor:
     return goals
 
 
-def _cut(path: np.ndarray, length: float) -> np.ndarray:
-    """The first `length` metres of a polyline."""
-    steps = np.hypot(*np.diff(path, axis=0).T)
-    s = np.concatenate([[0.0], np.cumsum(steps)])
-    keep = path[s < length]
-    return np.vstack([keep, point_at_distance(path, length)])
-
-
 class _UpenPolicy(Policy):
     def __init__(self, params: UpenParams, robot_radius: float, occupied_threshold: float = 0.5):
         self.params, self.robot_radius, self.occupied_threshold = params, robot_radius, occupied_threshold
@@ -143,9 +144,10 @@ class _UpenPolicy(Policy):
     def stats(self) -> dict:
         """Which objective the planner minimised (never silently length when the ensemble was asked)."""
         p = self.params
+        out = {"planner_objective": p.objective, "planner_deterministic": deterministic(p.planner)}
         if p.objective == "ensemble" and not objective_support(p.planner):
-            return {"planner_objective": f"length ({p.planner} cannot take an objective)"}
-        return {"planner_objective": p.objective}
+            out["planner_objective"] = f"length ({p.planner} cannot take an objective)"
+        return out
 
     def _objective(self, build, cost_map: np.ndarray, spec: GridSpec):
         """The factory of the OMPL objective over `cost_map`, when the ensemble drives the planner."""
@@ -155,9 +157,22 @@ class _UpenPolicy(Policy):
 
 
 class UpenExplore(_UpenPolicy):
-    """Paper Eq. 1: the goal-free branch of highest mean ensemble variance."""
+    """Paper Eq. 1: the goal-free branch of highest mean ensemble variance.
+
+    Candidates are branches of one tree grown from the agent (`candidates_from` "tree") or paths to
+    goals spread on a ring around it ("goals"), as `params.candidates_from` says ("auto": tree for the
+    planners that grow one); asking a tree of a planner that grows none is a ValueError here.
+    """
 
     name = "upen exploration"
+
+    def __init__(self, params: UpenParams, robot_radius: float, occupied_threshold: float = 0.5):
+        super().__init__(params, robot_radius, occupied_threshold)
+        self.candidates_from = candidate_source(params.planner, params.candidates_from)
+
+    def stats(self) -> dict:
+        """The objective, where the candidates came from and whether the planner is reproducible."""
+        return {**super().stats(), "candidates_from": self.candidates_from}
 
     def plan(self, view, pose, goal, seed) -> Plan | None:
         if not view.predicts:
@@ -167,14 +182,16 @@ class UpenExplore(_UpenPolicy):
 
     def explore(self, space: GridPlanningSpace, variance, pose, seed: int, spec: GridSpec) -> Plan | None:
         p = self.params
-        try:
-            objective = self._objective(information_objective, variance, spec)
+        objective = self._objective(information_objective, variance, spec)
+        if self.candidates_from == "tree":
             branches = exploration_branches(space, pose[:2], k=p.candidates, max_length=p.branch_length,
-                                            seed=seed, planner=p.planner, objective_factory=objective)
-        except ValueError as e:
-            if "does not grow a single tree" not in str(e):
-                raise
-            branches = self._ring_branches(space, pose, seed)
+                                            seed=seed, planner=p.planner, objective_factory=objective,
+                                            params=p.planner_params)
+        else:
+            branches = ring_goal_branches(space, pose[:2], k=p.candidates, max_length=p.branch_length,
+                                          seed=seed, planner=p.planner, max_iterations=p.max_iterations,
+                                          time_limit=p.time_limit, params=p.planner_params,
+                                          objective_factory=objective)
         scores = self._scores(variance, branches, spec, seed)
         if branches and max(scores) > p.min_uncertainty:
             best = int(np.argmax(scores))
@@ -198,7 +215,8 @@ class UpenExplore(_UpenPolicy):
         paths = []
         for i, goal in enumerate(goals):
             found = paths_to_goal(space, pose[:2], goal, k=1, planner=p.planner, seed=seed + i,
-                                  max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m)
+                                  max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
+                                  params=p.planner_params)
             if found:
                 paths.append(found[0].path)
         if not paths:
@@ -209,34 +227,6 @@ class UpenExplore(_UpenPolicy):
             return None  # nothing uncertain anywhere reachable: the caller falls back to frontiers
         return Plan(stg=point_at_distance(paths[best], p.stg_distance), path=paths[best], candidates=paths,
                     scores=scores, reason="max mean uncertainty (far)")
-
-    def _ring_branches(self, space: GridPlanningSpace, pose, seed: int) -> list[np.ndarray]:
-        """Goal-free candidates for planners that do not grow one tree from the agent (bidirectional,
-        batch): paths to spread-out valid goals in the ring [0.6, 1] x branch_length, cut at that length."""
-        p = self.params
-        rng = np.random.default_rng(seed)
-        angles = rng.uniform(-np.pi, np.pi, 8 * p.candidates)
-        radii = p.branch_length * rng.uniform(0.6, 1.0, angles.size)
-        goals = pose[:2] + radii[:, None] * np.stack([np.cos(angles), np.sin(angles)], axis=1)
-        inside = (goals >= space.low).all(axis=1) & (goals <= space.high).all(axis=1)
-        goals = goals[inside]
-        goals = goals[space.is_valid(goals)] if len(goals) else goals
-        chosen: list[np.ndarray] = []
-        for g in goals:  # greedy spread: keep goals at least a third of the ring apart
-            if all(np.hypot(*(g - c)) > p.branch_length / 3 for c in chosen):
-                chosen.append(g)
-            if len(chosen) == p.candidates:
-                break
-        branches = []
-        for i, goal in enumerate(chosen):
-            found = paths_to_goal(space, pose[:2], goal, k=1, planner=p.planner, seed=seed + i,
-                                  max_iterations=p.max_iterations, time_limit=p.time_limit)
-            if found:
-                path = found[0].path
-                if path_length(path) > p.branch_length:
-                    path = _cut(path, p.branch_length)
-                branches.append(path)
-        return branches
 
 
 class UpenPointNav(_UpenPolicy):
@@ -268,7 +258,8 @@ class UpenPointNav(_UpenPolicy):
         p = self.params
         paths = paths_to_goal(space, pose[:2], goal, k=p.candidates, planner=p.planner, seed=seed,
                               max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
-                              goal_bias=p.goal_bias, objective_factory=objective_factory)
+                              goal_bias=p.goal_bias, objective_factory=objective_factory,
+                              params=p.planner_params)
         paths = [c.path for c in paths]
         if not paths:
             return None

@@ -19,6 +19,9 @@ PACKAGE_WEIGHTS_DIR = DEFAULT_WEIGHTS.parent
 class RunDirectory:
     root: Path
 
+    def __post_init__(self):
+        object.__setattr__(self, "root", Path(self.root))
+
     @property
     def weights(self) -> Path:
         return self.root / DEFAULT_WEIGHTS.name
@@ -34,6 +37,11 @@ class RunDirectory:
     @property
     def checkpoints(self) -> Path:
         return self.root / "checkpoints"
+
+    @property
+    def finished(self) -> bool:
+        """Whether the run holds its packed weights with their metrics and card."""
+        return all(p.is_file() for p in (self.weights, self.metrics, self.card))
 
     def check_outside(self, directory: Path) -> None:
         """A run directory inside `directory` (the package's weights) would write there: refuse it."""
