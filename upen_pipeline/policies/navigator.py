@@ -74,8 +74,8 @@ class Navigator:
         self.plan = self.plan_with(self.policy, mapper, pose)
         self.since_plan = 0
         self.plan_modes[self.plan.reason if self.plan is not None else "no plan"] += 1
-        if self.plan is None:
-            self.plan_failures += 1
+        if self.plan is None or getattr(self.plan.source, "last_resort", False):
+            self.plan_failures += 1  # no planner found a path (a straight line to the goal is no plan)
 
     def plan_with(self, policy: Policy, mapper: Mapper, pose) -> Plan | None:
         """One planning call of `policy` on the planning window around the agent (and the goal)."""

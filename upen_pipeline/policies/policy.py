@@ -20,6 +20,7 @@ class Policy:
 
     name = "policy"
     escape: Policy | None = None  # where to go when the controller cannot reach this policy's goal
+    last_resort = False  # a goal chosen without planning (e.g. straight at the goal): a plan failure
 
     def plan(self, view: MapView, pose: np.ndarray, goal: np.ndarray | None, seed: int) -> Plan | None:
         raise NotImplementedError
