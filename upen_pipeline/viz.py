@@ -27,6 +27,7 @@ from upen_pipeline.map_classes import FREE
 from upen_pipeline.mapping.grid import resample_to
 
 UNKNOWN_GREY = "#d9d9d9"  # never observed nor predicted, in every panel
+VOID_COLOUR = "#9ecae1"  # predicted outside the building (the void class): neither free nor worth exploring
 CLASS_COLOURS = ListedColormap([UNKNOWN_GREY, "#303030", "#ffffff"])  # unknown, occupied, free
 # Member variance of P(occupied) is drawn on a fixed 0..VARIANCE_MAX scale so figures compare; 0.25 is
 # the variance of members split evenly between 0 and 1 (the unbiased estimate can exceed it: clipped).
@@ -59,8 +60,9 @@ def _view(known: np.ndarray, margin: int = 20) -> tuple[slice, slice]:
     if len(rows) == 0:
         h, w = known.shape
         return slice(h // 2 - 40, h // 2 + 40), slice(w // 2 - 40, w // 2 + 40)
-    return (slice(max(rows.min() - margin, 0), rows.max() + margin + 1),
-            slice(max(cols.min() - margin, 0), cols.max() + margin + 1))
+    h, w = known.shape  # clipped to the map: every layer is then read on the same window
+    return (slice(max(rows.min() - margin, 0), min(rows.max() + margin + 1, h)),
+            slice(max(cols.min() - margin, 0), min(cols.max() + margin + 1, w)))
 
 
 def _agent_layers(agent, window):
@@ -80,6 +82,14 @@ def _agent_layers(agent, window):
             belief, variance = maps.mean(window)[1], None
     masked = [None if layer is None else np.ma.masked_array(layer, ~known) for layer in (belief, variance)]
     return masked[0], masked[1]
+
+
+def _void(agent, window) -> np.ndarray | None:
+    """Cells the ensemble calls outside the building (predicted, unobserved, likeliest class void)."""
+    maps = agent.mapper.maps
+    if maps is None:
+        return None
+    return agent.mapper.view(window).void
 
 
 def _colour_map(name: str):
@@ -107,6 +117,11 @@ def render_panels(agent, truth, title: str = ""):
         fig.colorbar(image, ax=ax_variance, shrink=0.8, extend="max", label="variance of P(occupied)")
     else:
         ax_variance.imshow(np.ma.masked_all(belief.shape), cmap=_colour_map("magma"), **show)
+    void = _void(agent, (rows, cols))
+    if void is not None:
+        overlay = ListedColormap([VOID_COLOUR])
+        for ax in (ax_belief, ax_variance):
+            ax.imshow(np.ma.masked_array(np.zeros(void.shape), ~void), cmap=overlay, **show)
     names = ["ground truth", "observed map",
              "belief (ensemble mean)" if agent.mapper.maps is not None else "belief (observations only)",
              "uncertainty (member variance)" if variance is not None else "uncertainty: no ensemble"]
@@ -147,6 +162,8 @@ def _legend(fig, agent) -> None:
     handles = [Line2D([], [], **STYLE[k]) for k in kinds]
     handles += [Patch(facecolor=c, edgecolor="#808080", label=n) for c, n in
                 zip(CLASS_COLOURS.colors, ("unknown", "occupied", "free"), strict=True)]
+    if agent.mapper.maps is not None:
+        handles.append(Patch(facecolor=VOID_COLOUR, edgecolor="#808080", label="predicted outside"))
     fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8, frameon=False)
 
 
