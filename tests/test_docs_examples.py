@@ -16,8 +16,8 @@ def test_the_new_method_example_registers_and_runs_from_the_cli(tmp_path):
         exec(compile(block, str(DOC), "exec"), {})  # the docs' own example
         out = tmp_path / "run"
         code = run_cli.main(["--task", "explore", "--method", "most-unknown", "--scenes", "test:0",
-                             "--episodes", "1", "--steps", "30", "--out", str(out), "--set", "sensor.width=64",
-                             "--set", "sensor.height=64", "--backend", "serial"])
+                             "--episodes", "1", "--steps", "30", "--out", str(out), "--set",
+                             "sensor.width=64", "--set", "sensor.height=64", "--backend", "serial"])
         assert code == 0
         (result,) = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
         assert result["status"] == "ok" and result["plan_modes"] == {"most unknown": result["plans"]}
