@@ -444,7 +444,7 @@ def test_install_of_a_finished_run_ships_it_without_training_again(tmp_path, mon
     for path, text in ((run.weights, b"weights"), (run.metrics, b"{}"), (run.card, b"# card")):
         path.write_bytes(text)
     monkeypatch.setattr(train_cli, "install", functools.partial(install, target_dir=tmp_path / "package"))
-    monkeypatch.setattr(train_cli, "generate_split", lambda *a, **k: pytest.fail("must not make data or train"))
+    monkeypatch.setattr(train_cli, "generate_split", lambda *a, **k: pytest.fail("must not train again"))
     assert train_cli.main(["--out", str(run.root), "--install", "--quiet"]) == 0
     assert (tmp_path / "package" / run.weights.name).read_bytes() == b"weights"
 

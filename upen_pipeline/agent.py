@@ -121,7 +121,9 @@ class Agent:
 
     def corrected_trajectory(self) -> np.ndarray:
         """(N, 3) the agent's poses as its localization now estimates them (a pose graph revises the past)."""
-        return self.localization.trajectory() if self.localization.name == "slam" else np.array(self.trajectory)
+        if self.localization.name == "slam":
+            return self.localization.trajectory()
+        return np.array(self.trajectory)
 
     def belief_classes(self) -> np.ndarray:
         return self.mapper.belief_classes()

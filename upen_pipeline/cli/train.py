@@ -1,7 +1,7 @@
 """`upen-train` (`python -m upen_pipeline.cli.train`): predictor training data, the ensemble, its model card.
 
     python -m upen_pipeline.cli.train --config train [--out runs/train] [--workers 2] [--max-minutes 30]
-    python -m upen_pipeline.cli.train --install             # ship the run's result (training first if unfinished)
+    python -m upen_pipeline.cli.train --install     # ship the run's result (training first if unfinished)
     python -m upen_pipeline.cli.train --evaluate [--weights path.safetensors]
 
 Everything goes into the run directory (--out): weights, metrics.json, MODEL_CARD.md and the member
