@@ -7,6 +7,8 @@ from .candidates import (
     path_diversity,
     paths_to_goal,
     ring_goal_branches,
+    share_of_deadline,
+    solve_time,
 )
 from .objectives import CostMapObjective, information_cost, information_objective, risk_length_objective
 from .params import apply_params, param_names
@@ -52,5 +54,7 @@ __all__ = [
     "ring_goal_branches",
     "risk_length_objective",
     "segment_cell_lengths",
+    "share_of_deadline",
+    "solve_time",
     "supercover_cells",
 ]

@@ -4,12 +4,20 @@ to goals spread on a ring around the start (for planners that grow no single tre
 Determinism: OMPL's global RNG is seeded from `seed` at the start of every call and solves are
 bounded by iterations, so the same seed on the same space gives identical paths (unless the
 time cap cuts a solve short, or the planner is PRM / PRMstar, which only accept a time limit).
+
+Budget: every function takes an optional `deadline` (a `time.perf_counter()` value) shared by all
+its solves: no solve starts after it, and each gets at most its share of the time left (what is
+left / the solves still to run), so a planner that always spends its whole time limit (PRM,
+PRMstar) cannot make a planning call run past the deadline either.
 """
 
 from __future__ import annotations
 
+import math
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from numbers import Real
 
 import numpy as np
 from ompl import base as ob
@@ -32,6 +40,29 @@ class Candidate:
     path: np.ndarray
     length: float
     exact: bool  # reached the goal within tolerance (False: the planner's closest approach)
+
+
+def check_deadline(deadline: float | None) -> None:
+    """A deadline is None or a finite `time.perf_counter()` value (one-line ValueError otherwise)."""
+    if deadline is not None and not (isinstance(deadline, Real) and math.isfinite(deadline)):
+        raise ValueError(f"deadline must be a finite time.perf_counter() value or None, got {deadline!r}")
+
+
+def solve_time(time_limit: float, deadline: float | None, solves_left: int = 1) -> float:
+    """Seconds the next solve may take: `time_limit`, cut to its share of the time left before
+    `deadline` among `solves_left` solves; 0.0 when the deadline has passed (start no solve)."""
+    if deadline is None:
+        return float(time_limit)
+    left = deadline - time.perf_counter()
+    return min(float(time_limit), left / max(1, solves_left)) if left > 0 else 0.0
+
+
+def share_of_deadline(deadline: float | None, parts_left: int) -> float | None:
+    """The deadline of the next of `parts_left` equal parts of the time left (None: no deadline)."""
+    if deadline is None:
+        return None
+    now = time.perf_counter()
+    return now + max(0.0, deadline - now) / max(1, parts_left)
 
 
 def _to_xy(path: og.PathGeometric) -> np.ndarray:
@@ -62,6 +93,7 @@ def paths_to_goal(
     allow_approximate: bool = False,
     planner_settings: dict | None = None,
     params: PlannerParams | None = None,
+    deadline: float | None = None,
 ) -> list[Candidate]:
     """Up to `k` paths from start to goal, one per independent seeded solve.
 
@@ -73,7 +105,9 @@ def paths_to_goal(
     that cannot use it plan without it (warned once per planner name). `planner_settings` go to
     make_planner (e.g. {"KNearest": False} makes RRTstar's Python-objective calls ~50x fewer), then
     `params`, OMPL parameters by their declared names ({"range": 0.4}), override everything.
+    `deadline` (perf_counter s): no solve starts after it, solve i gets at most (time left) / (k - i).
     """
+    check_deadline(deadline)
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
     if goal_tolerance < 0:
@@ -87,30 +121,56 @@ def paths_to_goal(
     if not allow_approximate and not space.maybe_connected(start, goal, goal_tolerance):
         return []
 
-    si = space.si
+    settings = {**(python_objective_settings(planner) if with_objective else {}), **(planner_settings or {})}
+    setup = _Solve(planner, max_iterations, float(goal_tolerance), range_m, goal_bias, settings, params,
+                   objective_factory if with_objective else None, simplify, allow_approximate)
     seed_ompl(seed)
     out: list[Candidate] = []
-    for _ in range(k):
+    for i in range(k):
+        limit = solve_time(time_limit, deadline, k - i)
+        if limit <= 0:
+            break  # the planning call's budget is spent: what was found so far is the answer
+        found = setup.run(space, start, goal, limit)
+        if found is not None:
+            out.append(found)
+    return out
+
+
+@dataclass(frozen=True)
+class _Solve:
+    """One seeded start-to-goal solve, as `paths_to_goal` configures it."""
+
+    planner: str
+    max_iterations: int
+    goal_tolerance: float
+    range_m: float | None
+    goal_bias: float | None
+    settings: dict
+    params: PlannerParams | None
+    objective_factory: ObjectiveFactory | None
+    simplify: bool
+    allow_approximate: bool
+
+    def run(self, space: GridPlanningSpace, start, goal, limit: float) -> Candidate | None:
+        si = space.si
         pdef = ob.ProblemDefinition(si)
-        pdef.setStartAndGoalStates(space.state(*start), space.state(*goal), float(goal_tolerance))
-        objective = objective_factory(si) if with_objective else None
+        pdef.setStartAndGoalStates(space.state(*start), space.state(*goal), self.goal_tolerance)
+        objective = self.objective_factory(si) if self.objective_factory is not None else None
         if objective is not None:
             pdef.setOptimizationObjective(objective)  # must precede planner.setup()
-        objective_settings = python_objective_settings(planner) if with_objective else {}
-        settings = {**objective_settings, **(planner_settings or {})}
-        solver = make_planner(planner, si, range_m=range_m, goal_bias=goal_bias, params=params, **settings)
+        solver = make_planner(self.planner, si, range_m=self.range_m, goal_bias=self.goal_bias,
+                              params=self.params, **self.settings)
         solver.setProblemDefinition(pdef)
         solver.setup()
-        solver.solve(termination_condition(planner, max_iterations, time_limit))
+        solver.solve(termination_condition(self.planner, self.max_iterations, limit))
         exact = pdef.hasExactSolution()
-        if not (exact or (allow_approximate and pdef.hasApproximateSolution())):
-            continue
+        if not (exact or (self.allow_approximate and pdef.hasApproximateSolution())):
+            return None
         path = og.PathGeometric(pdef.getSolutionPath())
-        if simplify:
+        if self.simplify:
             og.PathSimplifier(si, pdef.getGoal(), objective).simplifyMax(path)
         xy = _to_xy(path)
-        out.append(Candidate(path=xy, length=path_length(xy), exact=bool(exact)))
-    return out
+        return Candidate(path=xy, length=path_length(xy), exact=bool(exact))
 
 
 # ---------------------------------------------------------------------------------- branches
@@ -195,6 +255,7 @@ def exploration_branches(
     snap_radius: float | None = None,
     objective_factory: ObjectiveFactory | None = None,
     params: PlannerParams | None = None,
+    deadline: float | None = None,
 ) -> list[np.ndarray]:
     """Up to `k` goal-free candidate paths of length <= `max_length` m from the agent.
 
@@ -204,8 +265,10 @@ def exploration_branches(
     whose end points are farthest apart (and from the start) are returned, each starting at the
     snapped start. [] when the start cannot be snapped or the tree never leaves it. `params` (OMPL
     parameters by name) override the range and the zero goal bias. A planner that grows no single tree
-    is a ValueError (`traits.grows_tree`; `ring_goal_branches` serves those).
+    is a ValueError (`traits.grows_tree`; `ring_goal_branches` serves those). The one solve stops at
+    `deadline` (perf_counter s) at the latest; past it, no tree is grown ([]).
     """
+    check_deadline(deadline)
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
     if not max_length > 0:
@@ -213,7 +276,8 @@ def exploration_branches(
     planner_info(planner)  # resolve a new name before seeding: resolving builds a planner (draws a seed)
     start = _snap(space, start_xy, "start_xy", snap_radius)
     with_objective = objective_factory is not None and use_objective(planner)
-    if start is None:
+    limit = solve_time(time_limit, deadline)
+    if start is None or limit <= 0:
         return []
 
     low = (max(space.low[0], start[0] - max_length), max(space.low[1], start[1] - max_length))
@@ -231,20 +295,24 @@ def exploration_branches(
                         **settings)
     tree.setProblemDefinition(pdef)
     tree.setup()
-    tree.solve(termination_condition(planner, iterations, time_limit))
+    tree.solve(termination_condition(planner, iterations, limit))
     if pdef.hasExactSolution():  # bidirectional / batch planners "reach" the goal state regardless
         raise ValueError(
             f"planner {planner} does not grow a single tree from the start (it ignores the never-satisfied "
             "goal); ring_goal_branches serves such planners"
         )
 
-    xy, parent, root = _read_tree(tree, si, planner)
+    return _branches_of_tree(space, *_read_tree(tree, si, planner), k, max_length)
+
+
+def _branches_of_tree(space: GridPlanningSpace, xy: np.ndarray, parent: np.ndarray, root: int, k: int,
+                      max_length: float) -> list[np.ndarray]:
+    """The k branches of a tree (vertices `xy`, `parent` indices) whose ends lie farthest apart: one
+    candidate per edge crossing `max_length` (cut on it) and per leaf that stays inside."""
     cost = _cost_to_root(xy, parent)
     has_parent = parent >= 0
     is_leaf = np.ones(len(xy), dtype=bool)
     is_leaf[parent[has_parent]] = False
-
-    # One candidate per edge crossing max_length (cut on it) and per leaf that stays inside.
     p_cost = np.where(has_parent, cost[np.maximum(parent, 0)], 0.0)
     crossing = np.flatnonzero(has_parent & (p_cost < max_length) & (cost >= max_length))
     inside_leaves = np.flatnonzero(is_leaf & has_parent & (cost < max_length))
@@ -253,13 +321,10 @@ def exploration_branches(
     ends = np.concatenate([cut, xy[inside_leaves]])
     if len(ends) == 0:
         return []
-    chosen = _farthest_points(ends, xy[root], k, min_separation=0.5 * space.resolution)
-
     branches = []
-    for i in chosen:
+    for i in _farthest_points(ends, xy[root], k, min_separation=0.5 * space.resolution):
         if i < len(crossing):
-            v = int(crossing[i])
-            stem = _chain(int(parent[v]), parent, xy)
+            stem = _chain(int(parent[int(crossing[i])]), parent, xy)
             branches.append(np.vstack([stem, _last_valid_point(space, stem[-1], ends[i])]))
         else:
             branches.append(_chain(int(inside_leaves[i - len(crossing)]), parent, xy))
@@ -302,14 +367,17 @@ def ring_goal_branches(
     params: PlannerParams | None = None,
     inner: float = 0.6,
     objective_factory: ObjectiveFactory | None = None,
+    deadline: float | None = None,
 ) -> list[np.ndarray]:
     """Up to `k` goal-free candidate paths of length <= `max_length` m, for any planner.
 
     Draws goals in the ring [inner, 1] x max_length around the start (numpy RNG of `seed`), keeps
     up to k valid ones at least max_length / 3 apart, and plans one path to each (`paths_to_goal`,
     seed + i for the i-th goal, `objective_factory` for each solve), cut at `max_length`.
-    Unreachable goals give no path.
+    Unreachable goals give no path. With a `deadline` (perf_counter s) each goal's solve gets at most
+    its share of the time left; no solve starts after it.
     """
+    check_deadline(deadline)
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
     if not max_length > 0:
@@ -318,10 +386,14 @@ def ring_goal_branches(
         raise ValueError(f"inner must be in [0, 1] (a share of max_length), got {inner}")
     start = space.require_inside(start_xy, "start_xy")
     branches = []
-    for i, goal in enumerate(_ring_goals(space, start, k, max_length, inner, np.random.default_rng(seed))):
+    goals = _ring_goals(space, start, k, max_length, inner, np.random.default_rng(seed))
+    for i, goal in enumerate(goals):
+        if deadline is not None and time.perf_counter() >= deadline:
+            break
         found = paths_to_goal(space, start, goal, k=1, planner=planner, seed=seed + i,
                               max_iterations=max_iterations, time_limit=time_limit, params=params,
-                              objective_factory=objective_factory)
+                              objective_factory=objective_factory,
+                              deadline=share_of_deadline(deadline, len(goals) - i))
         if found:
             path = found[0].path
             branches.append(_first_metres(path, max_length) if path_length(path) > max_length else path)

@@ -3,8 +3,9 @@
 Verified behaviour this module encodes:
 * PRM / PRMstar run a second thread that calls back into Python; with a Python objective or a
   Python termination condition they hang forever. They only get C++ (timed) terminations and no
-  Python objective, so their results are not reproducible. Any planner OMPL specifies as
-  multithreaded is treated the same way.
+  Python objective, so their results are not reproducible, and they always spend their whole time
+  limit; a planning call's `deadline` (candidates.py) splits its time among their solves. Any
+  planner OMPL specifies as multithreaded is treated the same way.
 * RRT, RRTConnect, the KPIECE family ignore optimisation objectives; AORRTC is unreliable with
   Python objectives ("Invalid goal" / zero-length paths). They plan without the objective.
 * Only RRT, RRTstar, InformedRRTstar, SORRTstar and KPIECE1 grow one tree from the start under a

@@ -16,6 +16,7 @@ import open3d as o3d
 from scipy.stats import chi2
 
 from slam import se2
+from slam.threads import single_threaded
 
 _REG = o3d.pipelines.registration
 
@@ -338,7 +339,13 @@ def register(
 
     `odometry_covariance` (3x3, x-y-theta) widens the consistency gate around `init_delta`.
     Returns the SE(2) measurement with its information and whether it can be trusted (`ok`, `reason`).
+    Open3D runs it on one thread: the same inputs give bit-identical results (`slam.threads`).
     """
+    with single_threaded():
+        return _register(source, target, init_delta, config, odometry_covariance)
+
+
+def _register(source, target, init_delta, config: IcpConfig, odometry_covariance) -> IcpResult:
     init_delta = se2.as_pose(init_delta, "init_delta")
     ns, nt = len(source.points), len(target.points)
     if min(ns, nt) < config.min_points:

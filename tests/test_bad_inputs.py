@@ -284,3 +284,81 @@ def test_ctrl_c_keeps_what_finished_and_the_resumed_run_gives_the_same_results(t
     resumed = read_results(out / "episodes.jsonl")
     assert metrics(resumed) == metrics(read_results(tmp_path / "whole" / "episodes.jsonl"))
     assert "interrupted" not in json.loads((out / "summary.json").read_text())
+
+
+# -- observations checked where they enter the agent ---------------------------------------------------
+def observation_agent(task: str):
+    """An agent without a predictor (fast) on 256 x 256 depth: its first `act` has been taken."""
+    import numpy as np
+
+    from upen_pipeline.agent import Agent
+
+    method = "fbe-observed" if task == "explore" else "direct"
+    cfg = load_config(task, [f"policy.method={method}", "mapping.global_shape=[320,320]"])
+    agent = Agent(cfg, task)
+    agent.reset()
+    agent.act(good_observations(task), gt_pose=np.zeros(3))
+    return agent
+
+
+def good_observations(task: str) -> dict:
+    import numpy as np
+
+    obs = {"depth": np.full((256, 256, 1), 2.0, np.float32), "odometry": np.zeros(3, np.float32)}
+    if task == "pointnav":
+        obs["pointgoal"] = np.array([3.0, 1.0], np.float32)
+    return obs
+
+
+@pytest.mark.parametrize("task, name", [("explore", "depth"), ("explore", "odometry"),
+                                        ("pointnav", "pointgoal"), ("pointnav", "odometry")])
+def test_a_missing_observation_is_named(task, name):
+    import numpy as np
+
+    agent = observation_agent(task)
+    obs = good_observations(task)
+    del obs[name]
+    with pytest.raises(ValueError, match=f"^observation '{name}' is missing$"):
+        agent.act(obs, gt_pose=np.zeros(3))
+
+
+def test_the_first_step_needs_no_odometry_and_a_bare_depth_image_is_accepted():
+    import numpy as np
+
+    from upen_pipeline.actions import Action
+    from upen_pipeline.agent import Agent
+
+    agent = Agent(load_config("explore", ["policy.method=fbe-observed", "mapping.global_shape=[320,320]"]),
+                  "explore")
+    agent.reset()
+    depth = np.full((256, 256), 2.0, np.float32)
+    depth[:20] = np.nan  # invalid pixels are allowed
+    assert isinstance(agent.act({"depth": depth}, gt_pose=np.zeros(3)), Action)
+    assert agent.mapper.observed.observed.any()  # the (H, W) image was read as (H, W, 1)
+
+
+def depth_of(shape, fill=0.0):
+    import numpy as np
+
+    return np.full(shape, fill)
+
+
+@pytest.mark.parametrize("task, name, value, message", [
+    ("explore", "depth", depth_of((256, 256, 3)), r"'depth' must be \(H, W\) or \(H, W, 1\) with \(H, W\) = "
+                                                  r"\(256, 256\).*got shape \(256, 256, 3\)"),
+    ("explore", "depth", depth_of((128, 128)), r"'depth'.*got shape \(128, 128\)"),
+    ("explore", "depth", depth_of((256, 256), "x"), r"'depth' must hold real numbers"),
+    ("explore", "odometry", [1e6, 0.0, 0.0], r"'odometry' \(1e\+06 m, 0 m, 0 rad\) is not one action's "
+                                             r"motion \(\|dx\|, \|dy\| <= 2.5 m"),
+    ("explore", "odometry", [0.0, 0.0, 4.0], r"'odometry' .* is not one action's motion"),
+    ("explore", "odometry", [math.nan, 0.0, 0.0], r"'odometry' must be finite"),
+    ("explore", "odometry", [0.1, 0.0], r"'odometry' must be three numbers"),
+    ("pointnav", "pointgoal", 3.0, r"'pointgoal' must be the goal \(x, y\)"),
+    ("pointnav", "pointgoal", [math.inf, 1.0], r"'pointgoal' must be finite"),
+])
+def test_a_bad_observation_is_one_line_naming_it(task, name, value, message):
+    agent = observation_agent(task)
+    obs = {**good_observations(task), name: value}
+    with pytest.raises(ValueError, match=f"^observation {message}") as err:
+        agent.act(obs, gt_pose=[0.0, 0.0, 0.0])
+    assert "\n" not in str(err.value)

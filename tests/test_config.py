@@ -6,7 +6,8 @@ from upen_pipeline.config import Config, config_names, dump_config, load_config,
 def test_defaults_match_the_paper():
     cfg = load_config()
     assert (cfg.sensor.width, cfg.sensor.height, cfg.sensor.hfov_deg) == (256, 256, 90.0)
-    assert cfg.mapping.global_shape == (768, 768) and cfg.mapping.crop_shape == (160, 160)
+    assert cfg.mapping.global_shape == "auto" and cfg.mapping.crop_shape == (160, 160)  # sized per building
+    assert load_config(None, ["mapping.global_shape=[768, 768]"]).mapping.global_shape == (768, 768)
     assert (cfg.policy.a1, cfg.policy.a2) == (0.1, 0.5)
     assert cfg.robot.radius == 0.18 and cfg.predictor.members == 4
 

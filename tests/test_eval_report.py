@@ -74,13 +74,16 @@ def test_map_quality_table_known_means_and_cis(runs):
     assert acc["mean"] == pytest.approx(2.0) and acc["n"] == 3  # the failed and the cut episode are left out
     assert acc["ci95"] == pytest.approx(T95_2 * 1.0 / math.sqrt(3))
     upen_iou = cell(table, "UPEN", f"IoU (%) {free}")
-    assert upen_iou == {"mean": 45.0, "ci95": pytest.approx(T95_1 * 5.0), "n": 2}
+    assert upen_iou == {"mean": 45.0, "ci95": pytest.approx(T95_1 * 5.0), "n": 2,  # ci95 unclipped
+                        "ci_low": 0.0, "ci_high": 100.0}  # the interval clipped to IoU's 0-100 %
     ate = cell(table, "FBE", f"ATE (m) {noisy}")
     assert ate["mean"] == pytest.approx(0.2) and ate["ci95"] == pytest.approx(T95_1 * 0.1)
     assert cell(table, "UPEN", f"Map Acc (m²) {noisy}") is None
     md = table.markdown()
-    assert "| FBE | 1.00 ± 0.00 | 5.00 ± 0.00 | 0.20 ± 1.27 | 2.00 ± 2.48 | 20.00 ± 24.84 |" in md
-    assert "| UPEN | - | - | - | 5.00 ± 12.71 | 45.00 ± 63.53 |" in md
+    # Two episodes: the mean and n; three: the t-interval, clipped at 0 m² / 0 % where it reaches below.
+    assert ("| FBE | 1.00 (n = 2) | 5.00 (n = 2) | 0.20 (n = 2) | 2.00 [0.00, 4.48] | 20.00 [0.00, 44.84] |"
+            in md)
+    assert "| UPEN | - | - | - | 5.00 (n = 2) | 45.00 (n = 2) |" in md
     assert any("explore-fbe: 3/4 episodes ok; 1 failed: RuntimeError: boom" in n for n in table.notes)
 
 
@@ -100,6 +103,8 @@ def test_pointnav_table_success_and_spl_in_percent(runs):
     success = cell(table, direct, "Success (%) [pointnav-hard]")
     assert success["mean"] == pytest.approx(75.0) and success["n"] == 4
     assert success["ci95"] == pytest.approx(3.182446305284263 * 50.0 / 2.0)  # t(3 dof) * sd / sqrt(4)
+    assert (success["ci_low"], success["ci_high"]) == (0.0, 100.0)  # 75 ± 79.6 % clipped to 0-100 %
+    assert "| 75.00 [0.00, 100.00] |" in table.markdown()
     assert cell(table, direct, "SPL (%) [pointnav-hard]")["mean"] == pytest.approx(50.0)
     assert table.columns == ["Success (%) [pointnav-hard]", "SPL (%) [pointnav-hard]"]  # true poses: no ATE
 

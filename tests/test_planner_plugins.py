@@ -93,7 +93,8 @@ def test_a_planner_class_by_dotted_path_runs_with_its_params_from_the_cli(tmp_pa
     assert tests_plugin.RANGES and set(tests_plugin.RANGES) == {0.4}  # the user's range beat max_length / 10
     (result,) = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
     assert result["status"] == "ok" and result["planner"] == "tests_plugin:MyRRT"
-    assert result["plan_modes"].get("max mean uncertainty", 0) >= 1
+    replans = {m: n for m, n in result["plan_modes"].items() if not m.startswith("escape")}
+    assert sum(replans.values()) == result["plans"] >= 1  # every replan accounted for
     assert result["candidates_from"] == "tree" and result["planner_deterministic"] is True  # it is an RRT
     summary = json.loads((out / "summary.json").read_text())
     assert summary["candidates_from"] == ["tree"] and summary["planner_deterministic"] is True

@@ -4,7 +4,7 @@ import pytest
 
 from upen_pipeline import register_envs
 from upen_pipeline.actions import Action
-from upen_pipeline.config import Config
+from upen_pipeline.config import Config, MappingConfig
 from upen_pipeline.geometry import between
 from upen_pipeline.sim.env import UpenEnv
 from upen_pipeline.sim.episodes import ExploreEpisode, PointNavEpisode
@@ -161,3 +161,47 @@ def test_registered_ids_and_scene_cache():
     env.reset(seed=2, options={"episode": EXPLORE})
     assert inner._renderer is renderer  # same scene: cached
     env.close()
+
+
+def test_auto_map_side_is_twice_the_building_diagonal_plus_the_crop_in_blocks_of_32():
+    auto = MappingConfig()
+    assert auto.global_shape == "auto"
+    assert auto.shape_for(10.0) == (576, 576)  # 400 + 160 = 560 cells -> 576
+    assert auto.shape_for(0.0) == (160, 160)  # never below the crop
+    assert auto.shape_for(None) == (768, 768)  # no building known: the paper's map
+    assert MappingConfig(crop_shape=(200, 100)).shape_for(0.0) == (224, 224)
+    assert MappingConfig(global_shape=(320, 256)).shape_for(100.0) == (320, 256)
+    with pytest.raises(ValueError, match="must be 'auto' or \\[H, W\\] cells"):
+        MappingConfig(global_shape="big")
+
+
+def test_the_agents_map_follows_the_building_and_bounds_the_positions():
+    env = make()
+    assert env.map_shape is None
+    obs, _ = env.reset(seed=0, options={"episode": NAV})
+    # 6.2 x 4.2 m of boxes: diagonal 7.49 m -> 2 * 7.49 / 0.05 + 160 = 459.6 -> 480 cells of 5 cm.
+    assert env.map_shape == (480, 480)
+    assert env.observation_space["gps"].high.tolist() == pytest.approx([24.0, 24.0])
+    assert env.observation_space["pointgoal"].high.tolist() == pytest.approx([24.0, 24.0])
+    assert env.observation_space.contains(obs)
+    fixed = UpenEnv(Config(sensor=SMALL, mapping={"global_shape": [320, 320]}), "pointnav", scenes=SCENES)
+    fixed.reset(seed=0, options={"episode": NAV})
+    assert fixed.map_shape == (320, 320)
+
+
+def test_an_explicit_map_too_small_for_the_building_is_one_error_naming_the_setting():
+    cfg = Config(sensor=SMALL, mapping={"global_shape": [100, 100], "crop_shape": [80, 80]})
+    env = UpenEnv(cfg, "pointnav", scenes=SCENES)
+    # From (1, 1) the farthest corner of the boxes, (6.1, 4.1), lies 5.97 m away: beyond the 5 m map.
+    with pytest.raises(ValueError, match=r"^mapping.global_shape \[100, 100\] \(5.0 m\) cannot hold scene "
+                                         r"'room': its farthest corner lies 6.0 m from the start"):
+        env.reset(seed=0, options={"episode": NAV})
+
+
+def test_a_map_too_large_for_memory_is_refused_before_it_is_allocated():
+    cfg = Config(sensor=SMALL, mapping={"global_shape": [40000, 40000]})
+    env = UpenEnv(cfg, "explore", scenes=SCENES)
+    with pytest.raises(ValueError, match=r"scene 'room': GT grids for 6 x 4 m and a 40000 x 40000 "
+                                         r"agent's map \(mapping.global_shape\) would need an estimated "
+                                         r"143\.1 GiB, more than scene.max_memory_gb = 8"):
+        env.reset(seed=0, options={"episode": EXPLORE})

@@ -188,3 +188,28 @@ def test_generation_over_named_scenes_and_the_cli(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "| pointnav-hard | 2 | 1 |" in text and "Min GEDR" in text and "all 2 episodes valid" in text
     assert episodes_cli(["stats", str(tmp_path / "missing.json.gz")]) == 2
+
+
+def test_floor_plan_episodes_keep_their_file_relative_to_the_episode_file(tmp_path):
+    maps, sets = tmp_path / "data" / "maps", tmp_path / "data" / "sets"
+    maps.mkdir(parents=True)
+    plan = maps / "u.json"  # the u-room as a HouseExpo polygon
+    plan.write_text(json.dumps({"id": "u", "verts": [[0, 0], [8, 0], [8, 6], [4.1, 6], [4.1, 4.5], [3.9, 4.5],
+                                                     [3.9, 6], [0, 6]][::-1]}))
+    eps, found = generate_episodes([str(plan)], "explore", 2, seed=0, config=CFG)
+    assert found == {str(plan): 2}
+    assert [(e.scene, e.source) for e in eps] == [("u", str(plan))] * 2
+    path = save_episodes(eps, sets / "explore.json.gz")
+    with gzip.open(path, "rt") as f:
+        first = json.load(f)["episodes"][0]
+    assert (first["scene_id"], first["scene_name"]) == ("../maps/u.json", "u")
+    # The folder moves as a whole: the episodes still find (and validate against) their plan.
+    (tmp_path / "data").rename(tmp_path / "moved")
+    loaded = load_episodes(tmp_path / "moved" / "sets" / "explore.json.gz", CFG)
+    assert [e.source for e in loaded] == [str(tmp_path / "moved" / "maps" / "u.json")] * 2
+    assert [(e.scene, e.start_pose) for e in loaded] == [(e.scene, e.start_pose) for e in eps]
+
+
+def test_an_episode_without_a_source_is_loaded_by_its_scene_name():
+    ep = ExploreEpisode("0", "test:4", (1.0, 2.0, 0.0))
+    assert ep.source == "test:4" and ep == ExploreEpisode("0", "test:4", (1.0, 2.0, 0.0), source="test:4")

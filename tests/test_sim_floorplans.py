@@ -1,4 +1,5 @@
 import json
+import tracemalloc
 
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ from scipy import ndimage
 from upen_pipeline.config import SceneConfig, SensorConfig
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.map_classes import FREE, OCCUPIED, UNKNOWN
-from upen_pipeline.sim.catalog import load_scene
+from upen_pipeline.sim.catalog import load_scene, scene_source
 from upen_pipeline.sim.floorplans import load_floorplan, mask_to_rects, read_houseexpo, read_ros_map
 from upen_pipeline.sim.renderer import DepthRenderer
 
@@ -219,3 +220,56 @@ def test_bad_houseexpo_files_raise_clear_errors(tmp_path, content, pattern):
     with pytest.raises(ValueError, match=pattern) as info:
         load_floorplan(path)
     assert str(path) in str(info.value)
+
+
+# ----- where a plan comes from, and what it would cost -----------------------------------------------
+def test_a_plan_is_named_by_its_stem_and_loads_again_from_its_source(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    write_map(tmp_path)
+    scene = load_scene("map.yaml")  # relative to the working directory
+    assert scene.name == "map" and scene.source == str(tmp_path / "map.yaml")
+    assert scene_source(scene) == scene.source and scene_source(load_scene("test:2")) == "test:2"
+    monkeypatch.chdir(tmp_path.parent)
+    again = load_scene(scene_source(scene))
+    np.testing.assert_array_equal(again.boxes, scene.boxes)
+
+
+def test_a_plan_too_large_for_memory_is_refused_before_any_grid_is_made(tmp_path):
+    # The tiny 6 x 8 image at 100 m per pixel spans 800 x 600 m: its 5 cm GT grids would need ~60 GiB.
+    text = ROS_YAML.format(image="map.pgm", x=0, y=0, yaw=0, negate=0).replace("resolution: 0.1",
+                                                                               "resolution: 100")
+    path = write_map(tmp_path, text=text)
+    tracemalloc.start()
+    try:
+        with pytest.raises(ValueError, match=r"GT grids of its 800 x 600 m plan would need an estimated "
+                                             r"\d+\.\d GiB, more than scene.max_memory_gb = 8") as info:
+            load_floorplan(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+    assert peak < 2**20  # refused from the sizes alone
+    assert load_floorplan(path, SceneConfig(max_memory_gb=1e3)).metadata["map_resolution"] == 100
+
+
+def test_a_map_image_too_large_for_memory_is_refused_before_it_is_read(tmp_path):
+    path = write_map(tmp_path, image=np.full((200, 200), W, np.uint8))  # 200 x 200 px x 48 B = 1.8 MiB
+    with pytest.raises(ValueError, match=r"reading its 200 x 200 image 'map.pgm' would need an estimated "
+                                         r"1\.8 MiB, more than scene.max_memory_gb = 0.001") as info:
+        load_floorplan(path, SceneConfig(max_memory_gb=0.001))
+    assert str(path) in str(info.value)
+    with pytest.raises(ValueError, match="max_memory_gb"):
+        SceneConfig(max_memory_gb=0)
+
+
+def test_a_houseexpo_plan_in_kilometres_is_refused_before_its_grid_is_made(tmp_path):
+    path = tmp_path / "campus.json"
+    path.write_text(json.dumps({"verts": [[0, 0], [2000, 0], [2000, 1500], [0, 1500]]}))
+    tracemalloc.start()
+    try:
+        with pytest.raises(ValueError, match=r"GT grids of its 2000 x 1500 m plan would need an estimated"):
+            load_floorplan(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 2**20

@@ -15,8 +15,11 @@ import numpy as np
 
 from upen_pipeline.actions import Action
 from upen_pipeline.config import Config
+from upen_pipeline.geometry import GridSpec
 from upen_pipeline.localization import get_localization
 from upen_pipeline.mapping.mapper import Mapper
+from upen_pipeline.observations import checked_observations
+from upen_pipeline.policies.controller import Controller, ControllerConfig
 from upen_pipeline.policies.navigator import Navigator
 from upen_pipeline.policies.registry import get_method, make_policy
 
@@ -53,8 +56,15 @@ class Agent:
     def spec(self):
         return self.mapper.spec
 
-    def reset(self, goal_xy=None) -> None:
-        self.mapper.reset()
+    def reset(self, goal_xy=None, map_shape: tuple[int, int] | None = None) -> None:
+        """Start an episode. `map_shape` (H, W): the global map for this episode's building
+        (`mapping.global_shape=auto`); a new shape rebuilds the map and the controller's grid."""
+        if map_shape is not None and tuple(map_shape) != self.mapper.spec.shape:
+            spec = GridSpec.centered(tuple(map_shape), self.config.mapping.resolution)
+            self.mapper = Mapper(self.config, self.mapper.ensemble, record=self.mapper.record, spec=spec)
+            self.navigator.controller = Controller(spec, ControllerConfig.for_robot(self.config.robot))
+        else:
+            self.mapper.reset()
         self.navigator.reset(goal_xy)
         self.pose = self.localization.reset()
         self.trajectory = [self.pose.copy()]
@@ -69,6 +79,7 @@ class Agent:
             passes it. Without it, `gt` reads the gps / compass observations.
         """
         t = time.perf_counter()
+        observations = checked_observations(observations, self.config, self.task, first_step=self.steps == 0)
         if self.task == "pointnav" and self.navigator.goal is None:
             self.navigator.goal = np.asarray(observations["pointgoal"], dtype=float)[:2]
         depth = np.asarray(observations["depth"], dtype=np.float32)[..., 0]

@@ -9,14 +9,16 @@ working directory. Unknown keys and bad values are rejected with the offending d
 
 from __future__ import annotations
 
+import math
 from importlib import resources
 from pathlib import Path
 from typing import Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 # The package is installed as a directory (never zipped), so the resource is a real path.
+PAPER_GLOBAL_SHAPE = (768, 768)  # the paper's global map: `mapping.global_shape=auto` before a scene is known
 PACKAGED_CONFIG_DIR = Path(str(resources.files("upen_pipeline").joinpath("configs")))
 
 
@@ -36,6 +38,8 @@ class SceneConfig(_Section):
     furniture_per_room: tuple[int, int] = (1, 4)
     floorplan_wall_height: float = Field(2.6, gt=0.3)
     gt_resolution: float = Field(0.05, gt=0.0)
+    # A floor plan whose GT grids or agent's map would need more (estimated before allocating) is refused.
+    max_memory_gb: float = Field(8.0, gt=0.0)
 
 
 class SensorConfig(_Section):
@@ -68,7 +72,8 @@ class NoiseConfig(_Section):
 
 class MappingConfig(_Section):
     resolution: float = Field(0.05, gt=0.0)
-    global_shape: tuple[int, int] = (768, 768)
+    # "auto": sized per episode to the building (`shape_for`); [H, W] cells: one fixed map for every scene.
+    global_shape: tuple[int, int] | Literal["auto"] = "auto"
     crop_shape: tuple[int, int] = (160, 160)
     proj_min_depth: float = Field(0.5, ge=0.0)
     proj_max_depth: float = Field(3.0, gt=0.0)
@@ -77,11 +82,19 @@ class MappingConfig(_Section):
     observation_weight: float = Field(1.0, gt=0.0)  # log-odds weight of one observation
     logodds_clamp: float = Field(8.0, gt=0.0)
 
+    @field_validator("global_shape", mode="before")
+    @classmethod
+    def _auto_or_cells(cls, value):
+        if value == "auto" or (isinstance(value, (list, tuple)) and len(value) == 2):
+            return value
+        raise ValueError(f"must be 'auto' or [H, W] cells, got {value!r}")
+
     @model_validator(mode="after")
     def _ranges(self):
         if min(self.crop_shape) < 1:
             raise ValueError(f"crop_shape {list(self.crop_shape)} must have sides >= 1")
-        if any(g < c for g, c in zip(self.global_shape, self.crop_shape, strict=True)):
+        if self.global_shape != "auto" and any(
+                g < c for g, c in zip(self.global_shape, self.crop_shape, strict=True)):
             raise ValueError(f"global_shape {list(self.global_shape)} must be at least crop_shape "
                              f"{list(self.crop_shape)} on each side")
         if self.proj_min_depth >= self.proj_max_depth:
@@ -89,6 +102,22 @@ class MappingConfig(_Section):
         if self.obstacle_height >= self.ceiling_cut:
             raise ValueError("obstacle_height must be < ceiling_cut")
         return self
+
+    def shape_for(self, diagonal_m: float | None) -> tuple[int, int]:
+        """The global map (H, W) for a building whose bounding box has this diagonal (m).
+
+        An explicit `global_shape` is returned as is. `auto`: the agent does not know where in the
+        building it starts, so the map centred on its start must reach a diagonal in every direction:
+        side = 2 * diagonal / resolution + the crop, rounded up to a multiple of 32 cells, at least the
+        crop. Without a building (`diagonal_m` None) `auto` is the paper's 768 x 768.
+        """
+        if self.global_shape != "auto":
+            return tuple(self.global_shape)
+        if diagonal_m is None:
+            return PAPER_GLOBAL_SHAPE
+        crop = max(self.crop_shape)
+        side = max(crop, math.ceil((2.0 * diagonal_m / self.resolution + crop) / 32) * 32)
+        return (side, side)
 
 
 class PredictorConfig(_Section):
@@ -118,6 +147,10 @@ class PlannerConfig(_Section):
     max_iterations: int = Field(2500, ge=10)
     # A safety cap (s, at most a minute per solve): the iteration bound stops solves (determinism).
     time_limit: float = Field(2.0, gt=0.0, le=60.0)
+    # Seconds one replan may spend planning, all its candidates together: no solve starts after it and
+    # none runs past it, so planners that always spend their whole time limit (PRM, PRMstar) stay bounded.
+    # Measured: RRT replans take ~20 ms, BITstar's <= 0.6 s; a call cut by the budget is not reproducible.
+    replan_budget: float = Field(1.0, gt=0.0, le=120.0)
     occupied_threshold: float = Field(0.5, gt=0.0, lt=1.0)
     window_margin: float = Field(1.5, ge=0.0)  # m planned beyond the known part of the map
     # What optimising planners (RRTstar, BITstar, FMT, ...) minimise: path length, or a cost built
@@ -142,7 +175,10 @@ class PolicyConfig(_Section):
     a2: float = 0.5
     branch_length: float = Field(2.5, gt=0.0)
     explore_far: bool = True  # nothing uncertain within a branch: paths to the most uncertain places
-    min_uncertainty: float = Field(0.0, ge=0.0)  # exploration: best mean variance below this -> frontier
+    # Exploration: a branch (or far path) must carry at least this mean member variance to be chosen for
+    # its uncertainty; below it the next mode decides (far places, then frontiers). Measured: with the
+    # latest-prediction member maps, branch means sit below 0.003 unless a branch reaches unseen space.
+    min_uncertainty: float = Field(0.003, ge=0.0)
     stg_distance: float = Field(2.5, gt=0.0)
     success_radius: float = Field(0.2, gt=0.0)
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from upen_pipeline.config import load_config
 from upen_pipeline.eval.benchmark import SECTIONS, checks, run_benchmark
-from upen_pipeline.eval.report import json_safe
+from upen_pipeline.eval.report_files import json_safe
 
 COMMAND = "python -m upen_pipeline.cli.bench"
 

@@ -3,6 +3,9 @@
     upen-episodes generate --split test --set pointnav-hard --scenes 5 --per-scene 4 \
         --seed 0 --out runs/episodes/test_hard.json.gz
     upen-episodes stats runs/episodes/test_hard.json.gz [--validate]
+    upen-episodes generate --split 'maps/*.yaml' --set explore --out maps/episodes.json.gz
+
+Floor-plan scenes are written as paths relative to the episode file's folder (see `sim/episodes.py`).
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from pathlib import Path
 
 from upen_pipeline.config import load_config
 from upen_pipeline.eval.run_dir import ensure_directory
-from upen_pipeline.sim.catalog import resolve_scenes
+from upen_pipeline.sim.catalog import resolve_scenes, source_relative_to
 from upen_pipeline.sim.episodes import (
     EPISODE_SETS,
     generate_episodes,
@@ -54,8 +57,8 @@ def _generate(args) -> int:
             print(f"scene {name}: only {n}/{args.per_scene} '{args.set}' episodes "
                   "(rejection budget exhausted)")
     path = save_episodes(
-        episodes, out, goal_radius=config.policy.success_radius,
-        episode_set=args.set, split=args.split, seed=args.seed, scenes=names,
+        episodes, out, goal_radius=config.policy.success_radius, episode_set=args.set, split=args.split,
+        seed=args.seed, scenes=[source_relative_to(source, out.parent) for source in found],
     )
     print(f"wrote {len(episodes)} episodes to {path}")
     print(format_table_iv(args.set, table_iv_stats(episodes)))

@@ -5,8 +5,10 @@
 
 Writes DIR/episodes.jsonl (one line per finished episode; rerunning resumes and retries failed
 episodes), DIR/summary.json, DIR/config.yaml and DIR/run.json. A DIR that holds another run (other
-settings, task or episodes) is refused; --overwrite moves it aside to DIR.old-N/. Exit status 1 if
-any episode failed, 2 on bad input, 130 on Ctrl-C (what finished is kept: rerun to resume).
+settings, task or episodes) is refused; --overwrite moves it aside to DIR.old-N/. --tensorboard TB
+also writes every episode's metrics as TensorBoard scalars (step = the episode's index) to TB.
+Exit status 1 if any episode failed, 2 on bad input, 130 on Ctrl-C (what finished is kept: rerun
+to resume).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from upen_pipeline.eval.run_dir import (
     run_settings,
 )
 from upen_pipeline.eval.runner import Interrupted
-from upen_pipeline.eval.summary import format_summary, summarize
+from upen_pipeline.eval.summary import check_tensorboard, format_summary, summarize, write_scalars
 from upen_pipeline.policies.registry import TASKS, method_names
 
 COMMAND = "python -m upen_pipeline.cli.run"
@@ -58,6 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", action="store_true", help="an episode GIF of the map panels over time")
     p.add_argument("--overwrite", action="store_true",
                    help="start afresh: move what DIR holds aside to DIR.old-N/ (nothing is deleted)")
+    p.add_argument("--tensorboard", default=None, metavar="DIR",
+                   help="also write per-episode scalars for TensorBoard to DIR (needs the tensorboard extra)")
     p.add_argument("--retry-failed", action="store_true",
                    help="accepted for older command lines: failed episodes are always retried now")
     return p
@@ -76,11 +80,18 @@ def main(argv: list[str] | None = None) -> int:
     # The recorded command resumes the run: without --overwrite, which would move the results aside.
     command = f"{COMMAND} {shlex.join(a for a in argv if a != '--overwrite')}"
     try:
+        if args.tensorboard:  # before any episode runs, not after the last one
+            check_tensorboard()
+    except RuntimeError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    try:
         cfg, results = _run(args, command)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except Interrupted as stop:
+        _tensorboard(args.tensorboard, stop.results)
         again = "rerun without --overwrite" if args.overwrite else "rerun the same command"
         print(f"interrupted: {len(stop.results)} of {stop.total} episodes finished; {again} to resume",
               file=sys.stderr)
@@ -89,6 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         print("interrupted before any episode ran", file=sys.stderr)
         return 130
     print(format_summary(summarize(results, cfg, command)))
+    _tensorboard(args.tensorboard, results)
     failed = [r for r in results if r.get("status") != "ok"]
     for r in failed:
         print(f"episode {r['key']} failed: {r.get('error')}", file=sys.stderr)
@@ -105,6 +117,11 @@ def _run(args: argparse.Namespace, command: str) -> tuple[Config, list[dict]]:
     results = run_config(cfg, episodes, out, viz=args.viz, video=args.video, ray_address=args.ray_address,
                          command=command, overwrite=args.overwrite)
     return cfg, results
+
+
+def _tensorboard(log_dir: str | None, results: list[dict]) -> None:
+    if log_dir:
+        print(f"tensorboard scalars written to {write_scalars(results, log_dir)}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -108,7 +108,7 @@ def drive(config: Config, ensemble, steps: int, method: str = "upen"):
     env = UpenEnv(config, "explore", max_steps=steps + 1)
     agent = Agent(config, "explore", ensemble=ensemble if get_method(method).predictor else None)
     obs, _ = env.reset(seed=config.seed, options={"episode": fixed_episode(config)})
-    agent.reset()
+    agent.reset(map_shape=env.map_shape)
     start = env.ground_truth().start_pose
     timing = defaultdict(list)
     for _ in range(steps):
@@ -131,6 +131,13 @@ def drive(config: Config, ensemble, steps: int, method: str = "upen"):
     return agent, timing, obs
 
 
+def map_mib(mapper) -> float:
+    """MiB of the arrays the mapper holds: the observed map, the member maps and the masks."""
+    parts = [vars(part) for part in (mapper, mapper.observed, mapper.maps) if part is not None]
+    arrays = [v for attrs in parts for v in attrs.values() if isinstance(v, np.ndarray)]
+    return float(sum(a.nbytes for a in arrays) / 2**20)
+
+
 def episode_report(agent: Agent, timing: dict) -> dict:
     stages = {f"{k}_ms": stats(v) for k, v in agent.timer.stages.items() if k not in ("planning", "control")}
     n = len(timing["agent_step_ms"])
@@ -145,6 +152,8 @@ def episode_report(agent: Agent, timing: dict) -> dict:
         "agent_step_ms": stats(timing["agent_step_ms"]),
         "steps_per_second": float(n / total_s) if total_s > 0 else float("nan"),
         "plans": agent.plans_made,
+        "map_shape": list(agent.spec.shape),  # `mapping.global_shape=auto`: sized to the building
+        "map_mib": map_mib(agent.mapper),
     }
 
 

@@ -16,6 +16,7 @@ from upen_pipeline.actions import Action
 from upen_pipeline.agent import Agent
 from upen_pipeline.config import Config
 from upen_pipeline.eval import metrics
+from upen_pipeline.eval.runner import ProgressFn
 from upen_pipeline.eval.uncertainty import uncertainty_quality
 from upen_pipeline.geometry import between
 from upen_pipeline.map_classes import FREE
@@ -95,7 +96,7 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
     env.max_steps = steps
     started = time.perf_counter()
     obs, _ = env.reset(seed=config.seed, options={"episode": episode})
-    agent.reset()
+    agent.reset(map_shape=env.map_shape)  # `mapping.global_shape=auto`: a map sized to this building
     start = env.ground_truth().start_pose
     record = MapRecord(config, steps, reachable_free(env.ground_truth()))
     true_rel, stopped = [np.zeros(3)], False
@@ -165,6 +166,35 @@ def _pointnav_result(config: Config, episode: Episode, truth: GroundTruth, stopp
 
 # -- jobs for the runner: plain dicts in, plain dicts out, so any backend can carry them ----------
 _CACHE: dict = {}
+PROGRESS_EVERY = 10  # steps between progress reports (the geodesic distance costs a grid search)
+
+
+def progress_hook(progress: ProgressFn, task: str, total: int):
+    """An `on_step` that calls `progress(t, total, status)` every `PROGRESS_EVERY` steps with the
+    coverage so far (exploration) or the geodesic distance to the goal (point-goal); reads only."""
+    def on_step(t: int, agent: Agent, env: UpenEnv) -> None:
+        if t % PROGRESS_EVERY and t != total:
+            return
+        if task == "pointnav":
+            status = {"to goal": f"{env.ground_truth().geodesic_to_goal:.1f} m"}
+        else:
+            covered = metrics.coverage(agent.mapper.observed.observed, agent.spec.cell_area)
+            status = {"coverage": f"{covered:.1f} m²"}
+        progress(t, total, status)
+
+    return on_step
+
+
+def _chain(*hooks):
+    hooks = [h for h in hooks if h is not None]
+    if not hooks:
+        return None
+
+    def on_step(t: int, agent: Agent, env: UpenEnv) -> None:
+        for hook in hooks:
+            hook(t, agent, env)
+
+    return on_step
 
 
 def episode_job(config_dict: dict, job: dict) -> dict:
@@ -185,6 +215,8 @@ def episode_job(config_dict: dict, job: dict) -> dict:
 
         frames = VideoRecorder(job["video"], every=int(job.get("video_every", 5)))
         on_step = frames.on_step
+    if job.get("progress") is not None:  # the runner's step bar (serial backend)
+        on_step = _chain(on_step, progress_hook(job["progress"], task, config.eval.steps))
     result = run_episode(config, task, episode, env=env, agent=agent, on_step=on_step)
     if frames is not None:
         result["video"] = frames.close(agent, env)

@@ -26,7 +26,7 @@ from pathlib import Path
 from upen_pipeline.config import Config, load_yaml
 from upen_pipeline.eval.run_dir import first_difference, flatten_config
 from upen_pipeline.eval.runner import read_results
-from upen_pipeline.eval.summary import fmt, mean_ci
+from upen_pipeline.eval.summary import fmt, mean_ci, metric_range
 from upen_pipeline.policies.registry import Method, get_method, method_names
 
 DEFAULT_PLANNER = Config().planner.name
@@ -116,7 +116,8 @@ class Run:
         return out
 
     def stat(self, metric: Metric, snapshot: int | None = None) -> dict:
-        return mean_ci(self.values(metric, snapshot))
+        """Mean and 95% CI over the ok episodes, the interval clipped to the metric's (scaled) range."""
+        return mean_ci(self.values(metric, snapshot), metric_range(metric.key, metric.scale))
 
     def status_line(self) -> str:
         line = f"{self.path.name}: {len(self.ok)}/{len(self.results)} episodes ok"
@@ -284,6 +285,10 @@ def grouped_table(
 
 OBSERVED_ACCURACY_NOTE = ("Obs Acc (m²): the same map accuracy for the observed-only map (no prediction), so "
                           "Map Acc - Obs Acc is the correct area the predictor adds.")
+UNCERTAINTY_NOTE = ("Uncertain (%): share of the predicted, unobserved cells inside the building whose "
+                    "member variance of P(occupied) exceeds 0.01; ρ(var, err): Spearman correlation of that "
+                    "variance with the mean belief's absolute error there; Free outside: area the belief "
+                    "calls free outside the building.")
 ATE_NOTE = ("ATE (m): RMS translation error over the whole episode of the poses the agent mapped and acted "
             "with at each step; ATE final: of the whole trajectory as the pose graph estimates it at the end "
             "(the usual SLAM figure; equal to ATE for odometry).")
@@ -293,6 +298,10 @@ MAP_METRICS = (
     Metric("Obs Acc (m²)", "map_accuracy_observed_m2", snapshot=True),
     Metric("ATE (m)", "ate", estimated_pose_only=True),
     Metric("ATE final (m)", "ate_final", estimated_pose_only=True),
+    # The uncertainty on the maps the planner reads (eval/uncertainty.py), for methods with an ensemble.
+    Metric("Uncertain (%)", "uncertain_fraction_unobserved", scale=100.0, snapshot=True),
+    Metric("ρ(var, err)", "variance_error_spearman", snapshot=True),
+    Metric("Free outside (m²)", "predicted_free_outside_m2", snapshot=True),
 )
 COVERAGE_METRICS = (
     Metric("Cov (m²)", "coverage_m2", snapshot=True),
@@ -314,7 +323,7 @@ def map_quality_table(runs: Sequence[Run], snapshot: int = 500, order: Sequence[
     runs = _explore(runs)
     table = grouped_table("I", f"Table I: exploration, map quality at T = {snapshot}", runs, MAP_METRICS,
                           lambda r: r.setting, _setting_rank, snapshot, order)
-    table.notes[:0] = [LOCAL_POLICY_NOTE, OBSERVED_ACCURACY_NOTE, ATE_NOTE]
+    table.notes[:0] = [LOCAL_POLICY_NOTE, OBSERVED_ACCURACY_NOTE, UNCERTAINTY_NOTE, ATE_NOTE]
     return table
 
 
@@ -385,76 +394,3 @@ def comparison_tables(runs: Sequence[Run]) -> list[Table]:
         table.notes = [r.status_line() for r in chosen]
         tables.append(table)
     return tables
-
-
-# ----------------------------------------------------------------------------------------------
-# Provenance and files
-# ----------------------------------------------------------------------------------------------
-def config_changes(config: dict) -> dict:
-    """Dotted keys of `config` that differ from the built-in defaults (what makes this run this run)."""
-    default = flatten_config(Config().model_dump(mode="json"))
-    return {k: v for k, v in flatten_config(config).items() if default.get(k) != v}
-
-
-def provenance(runs: Sequence[Run]) -> list[dict]:
-    return [{"dir": str(r.path), "command": r.command, "config_file": str(r.path / "config.yaml"),
-             "config": r.config, "changed": config_changes(r.config), "episodes": len(r.results),
-             "ok": len(r.ok), "errors": r.errors} for r in runs]
-
-
-def provenance_markdown(runs: Sequence[Run]) -> str:
-    lines = ["### Runs (command and config of each)", ""]
-    for r in runs:
-        changed = ", ".join(f"{k}={v}" for k, v in config_changes(r.config).items() if k != "eval.out")
-        lines.append(f"- `{r.path}` — {len(r.ok)}/{len(r.results)} episodes ok")
-        lines.append(f"  - command: `{r.command or '(not recorded: run unfinished)'}`")
-        lines.append(f"  - config: `{r.path / 'config.yaml'}` "
-                     f"(differs from defaults in: {changed or 'nothing'})")
-        for e in r.errors[:3]:
-            lines.append(f"  - error: {e}")
-        if len(r.errors) > 3:
-            lines.append(f"  - ... and {len(r.errors) - 3} more errors (see episodes.jsonl)")
-    return "\n".join(lines) + "\n"
-
-
-def write_report(path: str | Path, title: str, tables: Sequence[Table], runs: Sequence[Run],
-                 command: str = "", extra: dict | None = None, figures: Sequence[str | Path] = (),
-                 notes: Sequence[str] = ()) -> tuple[Path, Path]:
-    """Write PATH.md and PATH.json (tables, figures, notes such as runs not run, each run's command and
-    config)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    md = [f"# {title}", ""]
-    if command:
-        md += [f"Produced by: `{command}`", ""]
-    md += ["Mean ± 95% confidence interval (Student t) over episodes.", ""]
-    for t in tables:
-        md += [t.markdown(), ""]
-    for f in figures:
-        rel = Path(f).relative_to(path.parent) if Path(f).is_relative_to(path.parent) else Path(f)
-        md.append(f"![{rel.stem}]({rel})")
-    if figures:
-        md.append("")
-    if notes:
-        md += ["### Not run / errors", ""] + [f"- {n}" for n in notes] + [""]
-    md.append(provenance_markdown(runs))
-    md_path, json_path = path.with_suffix(".md"), path.with_suffix(".json")
-    md_path.write_text("\n".join(md))
-    data = {"title": title, "command": command, "tables": [t.to_dict() for t in tables],
-            "figures": [str(f) for f in figures], "notes": list(notes), "runs": provenance(runs),
-            **(extra or {})}
-    json_path.write_text(json.dumps(json_safe(data), indent=2, allow_nan=False))
-    return md_path, json_path
-
-
-def json_safe(obj):
-    """NaN / inf -> None and paths -> str, recursively: strict JSON that any reader accepts."""
-    if isinstance(obj, dict):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj

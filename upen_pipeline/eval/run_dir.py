@@ -31,6 +31,7 @@ from upen_pipeline.eval.runner import Interrupted, run_jobs
 from upen_pipeline.eval.summary import summarize
 from upen_pipeline.policies.registry import get_method
 from upen_pipeline.sim.catalog import load_scene, resolve_scenes
+from upen_pipeline.sim.env import check_map_holds, check_scene_memory, scene_map_shape
 from upen_pipeline.sim.episodes import Episode, episode_to_dict, generate_scene_episodes, load_episodes
 from upen_pipeline.sim.geodesic import SceneGeometry
 
@@ -100,6 +101,16 @@ def generate_run_episodes(cfg: Config, per_scene: int = 1) -> list[Episode]:
     return episodes[:wanted]
 
 
+def check_first_scene(cfg: Config, episodes: Sequence[Episode]) -> None:
+    """Fail fast, before any episode runs: the first episode's scene must load from its source, fit
+    `scene.max_memory_gb` and the agent's map (`mapping.global_shape`); a ValueError line if not. The
+    other episodes are checked as they start (a failure is that episode's error)."""
+    first = episodes[0]
+    scene = load_scene(first.source, cfg.scene)
+    check_scene_memory(scene, cfg)
+    check_map_holds(cfg, scene, first.start_pose[:2], scene_map_shape(cfg, scene))
+
+
 def episode_jobs(episodes: Sequence[Episode], out: Path, viz: bool = False,
                  video: bool = False) -> list[dict]:
     """Runner jobs keyed 'scene/episode_id', with the figure / GIF paths under `out` when asked for."""
@@ -128,6 +139,7 @@ def run_config(cfg: Config, episodes: Sequence[Episode], out: str | Path, viz: b
     """
     if not episodes:
         raise ValueError("no episodes to run")
+    check_first_scene(cfg, episodes)
     out = ensure_directory(Path(out), "run directory")
     identity = run_identity(cfg, episodes)
     if overwrite:
@@ -165,8 +177,9 @@ _AFRESH = " (use --overwrite to start afresh)"
 # Settings that decide where and how fast episodes run, never what they give: the run directory's own
 # path (it may be moved); the backend and worker count (each episode is seeded from its own id,
 # whatever process runs it); torch's thread count (threads share out the ensemble's work: its outputs
-# stay bit-identical, 1 vs 2 threads). A run directory resumes across them, a report row may mix them.
-RESULT_NEUTRAL_KEYS = ("eval.out", "eval.backend", "eval.workers", "predictor.threads")
+# stay bit-identical, 1 vs 2 threads); the memory limit (it refuses scenes, never changes an episode).
+# A run directory resumes across them, a report row may mix them.
+RESULT_NEUTRAL_KEYS = ("eval.out", "eval.backend", "eval.workers", "predictor.threads", "scene.max_memory_gb")
 _ABSENT = object()
 
 

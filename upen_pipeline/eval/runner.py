@@ -5,6 +5,10 @@ as failed; an episode that raises is recorded with its error and the run goes on
 already written and raises `Interrupted` with what finished. The backend
 (serial, a local process pool, or Ray) changes only where episodes run, never their results: each
 episode is seeded from its own id.
+
+With the serial backend a second bar shows the running job's progress: each job gets a `progress`
+entry, a `StepBar` it may call as `progress(step, total, status)` (status: a few short strings, e.g.
+the coverage so far). Workers of the other backends cannot draw; their bar counts finished jobs.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 EpisodeFn = Callable[[dict, dict], dict]
+ProgressFn = Callable[[int, int, dict], None]  # (step, total steps, status) of the running job
 
 
 class Interrupted(KeyboardInterrupt):
@@ -78,9 +83,32 @@ def _json_default(obj):
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
+class StepBar:
+    """A bar under the episode bar: the running job's step t/T and its status (serial backend only)."""
+
+    def __init__(self):
+        self.bar = tqdm(total=None, desc="steps", unit="step", position=1, leave=False, dynamic_ncols=True)
+
+    def start(self, key: str) -> None:
+        """A new job begins: an empty bar named after it."""
+        self.bar.reset(total=None)
+        self.bar.set_description_str(key, refresh=False)
+        self.bar.set_postfix_str("", refresh=True)
+
+    def __call__(self, step: int, total: int, status: dict) -> None:
+        if self.bar.total != total:
+            self.bar.reset(total=total)
+        self.bar.n = step
+        self.bar.set_postfix(status, refresh=False)
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()
+
+
 def _postfix(results: list[dict], keys: Iterable[str]) -> dict:
     ok = [r for r in results if r.get("status") == "ok"]
-    out = {"failed": len(results) - len(ok)}
+    out = {"ok": len(ok), "failed": len(results) - len(ok)}
     for k in keys:
         values = [r[k] for r in ok if isinstance(r.get(k), (int, float))]
         if values:
@@ -98,9 +126,12 @@ def run_jobs(
     ray_address: str | None = None,
     progress_keys: Iterable[str] = (),
     retry_failed: bool = True,
+    step_progress: bool = True,
 ) -> list[dict]:
     """Run every job (a dict with a unique 'key') not yet in `out_path` (nor failed there, unless
-    `retry_failed` is False); returns all results in job order.
+    `retry_failed` is False); returns all results in job order. The episode bar's postfix shows the
+    finished and failed counts and the mean of each `progress_keys` metric; with `step_progress` and
+    the serial backend, each job also gets a `progress` callable drawing a step bar (see the module).
 
     Ctrl-C raises `Interrupted` carrying the results finished so far.
     """
@@ -118,11 +149,14 @@ def run_jobs(
         bar.update(1)
         bar.set_postfix(_postfix(results, progress_keys))
 
+    steps = StepBar() if step_progress and backend == "serial" and todo else None
     try:
-        _dispatch(fn, config, todo, backend, workers, ray_address, record)
+        _dispatch(fn, config, todo, backend, workers, ray_address, record, steps)
     except KeyboardInterrupt:
         raise Interrupted(_in_job_order(done, jobs), len(jobs)) from None
     finally:
+        if steps is not None:
+            steps.close()
         bar.close()
     return _in_job_order(done, jobs)
 
@@ -131,9 +165,12 @@ def _in_job_order(done: dict, jobs: list[dict]) -> list[dict]:
     return [done[j["key"]] for j in jobs if j["key"] in done]
 
 
-def _dispatch(fn, config, todo, backend, workers, ray_address, record) -> None:
+def _dispatch(fn, config, todo, backend, workers, ray_address, record, steps: StepBar | None) -> None:
     if backend == "serial" or not todo:
         for job in todo:
+            if steps is not None:
+                steps.start(job["key"])
+                job = {**job, "progress": steps}
             record(_safe_call(fn, config, job))
     elif backend == "process":
         _run_process_pool(fn, config, todo, workers or os.cpu_count() or 1, record)

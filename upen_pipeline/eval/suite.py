@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from upen_pipeline.config import Config, load_config
-from upen_pipeline.eval import report
+from upen_pipeline.eval import report, report_files
 from upen_pipeline.eval.plots import plot_curves
 from upen_pipeline.eval.run_dir import load_run_episodes, run_config, run_overrides, run_settings
 from upen_pipeline.eval.summary import format_summary, summarize
@@ -332,7 +332,7 @@ def save_plan(plan: SuitePlan, command: str) -> Path:
             "episode_stats": plan.episode_stats,
             "runs": [asdict(s) | {"argv": s.argv, "command": s.command} for s in plan.runs]}
     path = plan.out / "suite.json"
-    path.write_text(json.dumps(report.json_safe(data), indent=2))
+    path.write_text(json.dumps(report_files.json_safe(data), indent=2))
     return path
 
 
@@ -410,5 +410,5 @@ def build_report(suite_dir: str | Path) -> tuple[Path, Path]:
     tables += report.comparison_tables(runs)
     title = f"UPEN evaluation ({'noisy' if meta.get('noisy') else 'noise-free'}, size '{size['name']}')"
     extra = {"size": size, "episode_files": meta.get("episode_files", {})}
-    return report.write_report(suite_dir / "report", title, tables, runs, meta.get("command", ""), extra,
-                               _curve_figures(suite_dir, explore), notes)
+    return report_files.write_report(suite_dir / "report", title, tables, runs, meta.get("command", ""),
+                                     extra, _curve_figures(suite_dir, explore), notes)

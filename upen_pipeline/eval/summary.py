@@ -1,8 +1,14 @@
-"""Per-run summary: mean and 95% confidence interval (Student t) of every numeric metric."""
+"""Per-run summary: mean and 95% confidence interval (Student t) of every numeric metric.
+
+Each interval is also stored clipped to its metric's range (`metric_range`: a success rate cannot
+exceed 1, an area cannot be negative) as `ci_low` / `ci_high`; `ci95` stays the t half-width.
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 from scipy import stats
@@ -10,14 +16,44 @@ from scipy import stats
 EXPLORE_COLUMNS = ("final_coverage_m2", "final_coverage_percent", "final_map_accuracy_m2", "final_iou_mean",
                    "ate", "ms_per_step")
 POINTNAV_COLUMNS = ("success", "spl", "soft_spl", "distance_to_goal", "ate", "ms_per_step")
+MIN_EPISODES_FOR_CI = 3  # with 2 episodes a t-interval is wider than any metric's range: show n instead
+
+# The range of each metric, by name: exact names first, then suffixes, then substrings. Summary keys
+# carry prefixes (final_, T500_), so the rules look at the name's end or anywhere in it.
+_UNIT = (0.0, 1.0)
+_PERCENT = (0.0, 100.0)
+_NON_NEGATIVE = (0.0, math.inf)
+RANGE_BY_NAME = {"success": _UNIT, "spl": _UNIT, "soft_spl": _UNIT, "called_stop": _UNIT,
+                 "variance_error_spearman": (-1.0, 1.0), "ate": _NON_NEGATIVE, "ate_final": _NON_NEGATIVE,
+                 "collisions": _NON_NEGATIVE, "steps": _NON_NEGATIVE, "plans": _NON_NEGATIVE,
+                 "plan_failures": _NON_NEGATIVE, "reanchors": _NON_NEGATIVE}
+RANGE_BY_SUFFIX = (("_percent", _PERCENT), ("_share", _UNIT), ("_fraction", _UNIT), ("_unobserved", _UNIT),
+                   ("_m2", _NON_NEGATIVE), ("_s", _NON_NEGATIVE), ("_per_step", _NON_NEGATIVE),
+                   ("_error_deg", (0.0, 180.0)), ("_distance", _NON_NEGATIVE), ("_to_goal", _NON_NEGATIVE),
+                   ("_length", _NON_NEGATIVE))
+RANGE_BY_SUBSTRING = (("iou_", _PERCENT),)
+UNBOUNDED = (-math.inf, math.inf)
 
 
-def mean_ci(values) -> dict:
+def metric_range(name: str, scale: float = 1.0) -> tuple[float, float]:
+    """(lo, hi) a metric called `name` can take, times `scale` (> 0; e.g. 100 for success in %)."""
+    bounds = RANGE_BY_NAME.get(name)
+    if bounds is None:
+        bounds = next((b for suffix, b in RANGE_BY_SUFFIX if name.endswith(suffix)), None)
+    if bounds is None:
+        bounds = next((b for part, b in RANGE_BY_SUBSTRING if part in name), UNBOUNDED)
+    return bounds[0] * scale, bounds[1] * scale
+
+
+def mean_ci(values, bounds: tuple[float, float] = UNBOUNDED) -> dict:
+    """Mean, 95% t half-width `ci95` (NaN for one value), n, and the interval clipped to `bounds`."""
     v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
     if len(v) == 0:
-        return {"mean": math.nan, "ci95": math.nan, "n": 0}
+        return {"mean": math.nan, "ci95": math.nan, "n": 0, "ci_low": math.nan, "ci_high": math.nan}
+    mean = float(v.mean())
     half = float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else math.nan
-    return {"mean": float(v.mean()), "ci95": half, "n": len(v)}
+    low, high = np.clip([mean - half, mean + half], *bounds)  # NaN stays NaN
+    return {"mean": mean, "ci95": half, "n": len(v), "ci_low": float(low), "ci_high": float(high)}
 
 
 def _flatten(result: dict) -> dict:
@@ -40,7 +76,7 @@ def summarize(results: list[dict], config, command: str = "") -> dict:
         "slam_mode": config.slam.mode,
         "episodes": len(results),
         "failed": len(results) - len(ok),
-        "metrics": {k: mean_ci([f.get(k) for f in flats]) for k in keys},
+        "metrics": {k: mean_ci([f.get(k) for f in flats], metric_range(k)) for k in keys},
         **decisions(ok),
     }
 
@@ -72,11 +108,17 @@ def decisions(results: list[dict]) -> dict:
 
 
 def fmt(stat: dict, digits: int = 2) -> str:
+    """'mean ± half-width'; 'mean [low, high]' where the range clips the interval; 'mean (n = 2)' below
+    `MIN_EPISODES_FOR_CI` values; '-' without any."""
     if not stat or stat.get("n", 0) == 0:
         return "-"
-    if math.isnan(stat["ci95"]):
-        return f"{stat['mean']:.{digits}f}"
-    return f"{stat['mean']:.{digits}f} ± {stat['ci95']:.{digits}f}"
+    mean, half = stat["mean"], stat.get("ci95", math.nan)
+    if stat["n"] < MIN_EPISODES_FOR_CI or math.isnan(half):
+        return f"{mean:.{digits}f} (n = {stat['n']})"
+    low, high = stat.get("ci_low", mean - half), stat.get("ci_high", mean + half)
+    if math.isclose(high - mean, half, abs_tol=1e-12) and math.isclose(mean - low, half, abs_tol=1e-12):
+        return f"{mean:.{digits}f} ± {half:.{digits}f}"
+    return f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
 def format_summary(summary: dict) -> str:
@@ -91,3 +133,32 @@ def format_summary(summary: dict) -> str:
     row = f"| {label} | {ok}/{summary['episodes']} | "
     row += " | ".join(fmt(m[c]) for c in columns) + " |"
     return f"{head}\n{rule}\n{row}"
+
+
+
+def write_scalars(results: Sequence[dict], log_dir: str | Path) -> Path:
+    """TensorBoard scalars: every summary key of each finished episode, at its index in `results`.
+
+    Needs the `tensorboard` package (`pip install 'upen-pipeline[tensorboard]'`); without it a
+    RuntimeError says so (`check_tensorboard` tells before a run starts).
+    """
+    writer_class = check_tensorboard()
+    log_dir = Path(log_dir)
+    with writer_class(log_dir=str(log_dir)) as writer:
+        for index, result in enumerate(results):
+            if result.get("status") != "ok":
+                continue
+            for key, value in sorted(_flatten(result).items()):
+                if math.isfinite(value):
+                    writer.add_scalar(key, value, global_step=index)
+    return log_dir
+
+
+def check_tensorboard():
+    """torch's SummaryWriter, or a RuntimeError naming the extra to install."""
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        raise RuntimeError("--tensorboard needs the tensorboard package: "
+                           "pip install 'upen-pipeline[tensorboard]'") from None
+    return SummaryWriter

@@ -29,13 +29,14 @@ class Mapper:
     config : the pipeline configuration (mapping, predictor, slam sections).
     ensemble : the occupancy predictor (an `Ensemble`), or None for observations only.
     record : keep frames and keyframe predictions for `reanchor` (a pose graph revises the past).
-    spec : the map grid; default `mapping.global_shape` cells centred on the origin (the agent's start).
+    spec : the map grid; default `mapping.global_shape` cells centred on the origin (the agent's start);
+        `auto` without a scene is the paper's 768 x 768 (the episode runner sizes it to the building).
     """
 
     def __init__(self, config: Config, ensemble=None, record: bool = False, spec: GridSpec | None = None):
         self.config, self.ensemble, self.record = config, ensemble, record
         m = config.mapping
-        self.spec = spec or GridSpec.centered(tuple(m.global_shape), m.resolution)
+        self.spec = spec or GridSpec.centered(m.shape_for(None), m.resolution)
         self.projector = DepthProjector(config.sensor, m)
         self.reset()
 

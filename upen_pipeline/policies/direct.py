@@ -18,11 +18,12 @@ class DirectPolicy(Policy):
 
     def plan(self, view, pose, goal, seed) -> Plan | None:
         p = self.params
+        deadline = p.deadline()
         space = grid_space(view, view.observed_probabilities()[1], view.unobserved, self.robot_radius,
                            self.occupied_threshold)
         paths = paths_to_goal(space, pose[:2], goal, k=p.candidates, planner=p.planner, seed=seed,
                               max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
-                              goal_bias=p.goal_bias, params=p.planner_params)
+                              goal_bias=p.goal_bias, params=p.planner_params, deadline=deadline)
         paths = [c.path for c in paths]
         if not paths:
             return None

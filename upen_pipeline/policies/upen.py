@@ -12,6 +12,7 @@ configuration only: upen-occ (a1 = a2 = 0) and upen-greedy (a1 = 0).
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,6 +31,7 @@ from planners import (
     point_at_distance,
     ring_goal_branches,
     risk_length_objective,
+    share_of_deadline,
 )
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.policies.plan import Plan
@@ -50,6 +52,7 @@ class UpenParams:
     goal_bias: float = 0.2
     max_iterations: int = 2500
     time_limit: float = 0.5
+    replan_budget: float = 1.0  # s one `plan` call may spend in the planner, all its candidates together
     objective: str = "length"  # "ensemble": optimising planners minimise a cost built from the maps
     explore_far: bool = True  # nothing uncertain within a branch: paths to the most uncertain places
     scores: str = "uncertainty"  # "random": random path scores (the upen-random ablation)
@@ -70,10 +73,15 @@ class UpenParams:
             "branch_length": policy.branch_length, "stg_distance": policy.stg_distance,
             "min_uncertainty": policy.min_uncertainty, "range_m": p.step_cells * config.mapping.resolution,
             "goal_bias": p.goal_bias, "max_iterations": p.max_iterations, "time_limit": p.time_limit,
-            "objective": resolve_objective(p.objective, p.name), "explore_far": policy.explore_far,
+            "replan_budget": p.replan_budget, "objective": resolve_objective(p.objective, p.name),
+            "explore_far": policy.explore_far,
             "planner_params": dict(p.params), "candidates_from": p.candidates_from,
         }
         return cls(**{**values, **overrides})
+
+    def deadline(self) -> float:
+        """The `time.perf_counter()` time by which a planning call that starts now must be done."""
+        return time.perf_counter() + self.replan_budget
 
 
 def resolve_objective(setting: str, planner: str) -> str:
@@ -177,21 +185,24 @@ class UpenExplore(_UpenPolicy):
     def plan(self, view, pose, goal, seed) -> Plan | None:
         if not view.predicts:
             return None
+        deadline = self.params.deadline()
         space = self._space(view, view.blocked(view.mean[1]), view.unknown)
-        return self.explore(space, view.informative_variance(), pose, seed, view.spec)
+        return self.explore(space, view.informative_variance(), pose, seed, view.spec, deadline)
 
-    def explore(self, space: GridPlanningSpace, variance, pose, seed: int, spec: GridSpec) -> Plan | None:
+    def explore(self, space: GridPlanningSpace, variance, pose, seed: int, spec: GridSpec,
+                deadline: float | None = None) -> Plan | None:
+        """The best candidate; every solve of the call ends by `deadline` (perf_counter s; None: none)."""
         p = self.params
         objective = self._objective(information_objective, variance, spec)
         if self.candidates_from == "tree":
             branches = exploration_branches(space, pose[:2], k=p.candidates, max_length=p.branch_length,
                                             seed=seed, planner=p.planner, objective_factory=objective,
-                                            params=p.planner_params)
+                                            params=p.planner_params, deadline=deadline)
         else:
             branches = ring_goal_branches(space, pose[:2], k=p.candidates, max_length=p.branch_length,
                                           seed=seed, planner=p.planner, max_iterations=p.max_iterations,
                                           time_limit=p.time_limit, params=p.planner_params,
-                                          objective_factory=objective)
+                                          objective_factory=objective, deadline=deadline)
         scores = self._scores(variance, branches, spec, seed)
         if branches and max(scores) > p.min_uncertainty:
             best = int(np.argmax(scores))
@@ -201,7 +212,7 @@ class UpenExplore(_UpenPolicy):
             return None
         # The agent has seen everything within reach of a branch (its depth reaches 3 m, a branch
         # 2.5 m): look farther, with paths to the most uncertain places, scored the same way.
-        return self._uncertain_places(space, variance, pose, seed, spec)
+        return self._uncertain_places(space, variance, pose, seed, spec, deadline)
 
     def _scores(self, variance, paths, spec: GridSpec, seed: int) -> list[float]:
         if self.params.scores == "random":  # what the objective adds: the same candidates, ranked at random
@@ -209,14 +220,15 @@ class UpenExplore(_UpenPolicy):
         return [mean_along(variance, b, spec) for b in paths]
 
     def _uncertain_places(self, space: GridPlanningSpace, variance, pose, seed: int,
-                          spec: GridSpec) -> Plan | None:
+                          spec: GridSpec, deadline: float | None) -> Plan | None:
         p = self.params
         goals = uncertainty_peaks(variance, spec, pose, p.candidates, p.min_uncertainty, space)
         paths = []
         for i, goal in enumerate(goals):
             found = paths_to_goal(space, pose[:2], goal, k=1, planner=p.planner, seed=seed + i,
                                   max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
-                                  params=p.planner_params)
+                                  params=p.planner_params,
+                                  deadline=share_of_deadline(deadline, len(goals) - i))
             if found:
                 paths.append(found[0].path)
         if not paths:
@@ -241,10 +253,12 @@ class UpenPointNav(_UpenPolicy):
     def plan(self, view, pose, goal, seed) -> Plan | None:
         if not view.predicts:
             return None
+        deadline = self.params.deadline()
         members = view.beliefs[:, 1]
         occupancy = view.blocked(view.mean[1])
         return self.choose(self._space(view, occupancy, view.unknown), members, pose, goal, seed, view.spec,
-                           objective_factory=self._objective(risk_length_objective, occupancy, view.spec))
+                           objective_factory=self._objective(risk_length_objective, occupancy, view.spec),
+                           deadline=deadline)
 
     def reset(self) -> None:
         self.replans, self.sigma_decisive = 0, 0
@@ -253,13 +267,14 @@ class UpenPointNav(_UpenPolicy):
         return {**super().stats(), "ucb_replans": self.replans, "sigma_decisive": self.sigma_decisive}
 
     def choose(self, space: GridPlanningSpace, members: np.ndarray, pose, goal, seed: int, spec: GridSpec,
-               objective_factory=None) -> Plan | None:
-        """The best of the candidate paths to `goal` on `space`; `members` (N, h, w) P(occupied) on `spec`."""
+               objective_factory=None, deadline: float | None = None) -> Plan | None:
+        """The best of the candidate paths to `goal` on `space`; `members` (N, h, w) P(occupied) on `spec`;
+        every solve ends by `deadline` (perf_counter s; None: unbounded)."""
         p = self.params
         paths = paths_to_goal(space, pose[:2], goal, k=p.candidates, planner=p.planner, seed=seed,
                               max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
                               goal_bias=p.goal_bias, objective_factory=objective_factory,
-                              params=p.planner_params)
+                              params=p.planner_params, deadline=deadline)
         paths = [c.path for c in paths]
         if not paths:
             return None

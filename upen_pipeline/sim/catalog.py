@@ -2,13 +2,18 @@
 
     scene = load_scene("test:17")            # test split, index 17 = rng seed 20017
     names = resolve_scenes("test", count=20)  # ["test:0", ..., "test:19"]
+    scene = load_scene("maps/office.yaml")   # a floor plan; scene.name "office", scene.source its path
 
-The splits are disjoint seed ranges, so a train scene is never a test scene.
+The splits are disjoint seed ranges, so a train scene is never a test scene. A scene's `name` is short,
+for display; its `source` is what `load_scene` takes back to it: the split name, or the floor plan's
+absolute path (`scene_source`).
 """
 
 from __future__ import annotations
 
 import glob
+import os
+from dataclasses import replace
 from pathlib import Path
 
 from upen_pipeline.config import SceneConfig
@@ -63,10 +68,41 @@ def load_scene(name_or_path: str, config: SceneConfig | None = None) -> Scene:
     config = config or SceneConfig()
     text = str(name_or_path)
     if _is_split_name(text):
-        return generate_scene(scene_seed(text), config, name=text)
+        return replace(generate_scene(scene_seed(text), config, name=text), source=text)
     if _looks_like_path(text):
         return load_floorplan(text, config)
     raise _unknown_scene(text)
+
+
+def is_floorplan_source(source: str) -> bool:
+    """Whether a scene reference names a floor-plan file (rather than a split scene or a name)."""
+    return not _is_split_name(source) and Path(source).suffix.lower() in FLOORPLAN_SUFFIXES
+
+
+def scene_source(scene: Scene) -> str:
+    """The reference `load_scene` takes back to `scene`: its split name or floor-plan file; a scene made
+    in memory (no loadable source) is referred to by its name."""
+    source = str(scene.source)
+    return source if _is_split_name(source) or is_floorplan_source(source) else scene.name
+
+
+def source_relative_to(source: str, folder: str | Path) -> str:
+    """A floor-plan path as written into a file in `folder`: relative to it (the file and its maps move
+    together); split names and absolute paths on another root unchanged."""
+    if not is_floorplan_source(source):
+        return source
+    try:
+        return Path(os.path.relpath(os.path.abspath(source), os.path.abspath(folder))).as_posix()
+    except ValueError:  # another drive (Windows): no relative path exists
+        return source
+
+
+def source_from(source: str, folder: str | Path) -> str:
+    """Inverse of `source_relative_to`: a relative floor-plan path read from a file in `folder`, as an
+    absolute path; everything else unchanged."""
+    if not is_floorplan_source(source):
+        return source
+    return os.path.normpath(os.path.join(os.path.abspath(folder), source))
 
 
 def _split_names(split: str, count: int | None) -> list[str]:

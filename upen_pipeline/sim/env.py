@@ -13,6 +13,12 @@ robot without one. Every bound is finite: depth in [0, max_depth], odometry with
 can do (see `odometry_bound`), positions within the agent's map side. The step budget is `eval.steps`
 unless given. `render_mode="rgb_array"` draws the GT map with the true trajectory (and the goal);
 `"depth_array"` returns the latest depth image.
+
+The agent's map: after `reset`, `env.map_shape` is the global map (H, W) for this episode's building
+(`mapping.global_shape=auto`: sized to it, see `MappingConfig.shape_for`; an explicit shape is
+checked to hold it), and the position bounds of `observation_space` follow it. Episodes are loaded
+from their `source`; a scene whose grids and map would need more than `scene.max_memory_gb` is
+refused before they are allocated.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ from gymnasium import spaces
 from upen_pipeline.actions import Action
 from upen_pipeline.config import Config
 from upen_pipeline.geometry import GridSpec, between
-from upen_pipeline.sim.catalog import load_scene, resolve_scenes
+from upen_pipeline.sim.catalog import load_scene, resolve_scenes, scene_source
 from upen_pipeline.sim.episodes import (
     Episode,
     ExploreEpisode,
@@ -36,7 +42,7 @@ from upen_pipeline.sim.episodes import (
     generate_scene_episodes,
     validate_episode,
 )
-from upen_pipeline.sim.geodesic import NavigableGrid, SceneGeometry
+from upen_pipeline.sim.geodesic import NavigableGrid, SceneGeometry, format_bytes, geometry_memory_bytes
 from upen_pipeline.sim.noise import LOCOBOT_PROPORTIONAL, ActuationNoise, OdometryNoise
 from upen_pipeline.sim.renderer import DepthRenderer
 from upen_pipeline.sim.robot import Robot
@@ -74,16 +80,65 @@ def _actuation_reach() -> tuple[float, float]:
     return max(reach(m.translation) for m in models), max(reach(m.rotation) for m in models)
 
 
-def map_reach(config: Config) -> float:
-    """The side of the agent's map (m): a position further than that from the start in x or y cannot
-    be on the map centred on the start, so it bounds the goal and GPS observations."""
-    return float(max(config.mapping.global_shape) * config.mapping.resolution)
+def map_reach(config: Config, map_shape: tuple[int, int] | None = None) -> float:
+    """The side of the agent's map (m), `map_shape` or else the configured one (`auto` without a scene:
+    768 cells): a position further than that from the start in x or y cannot be on the map centred on
+    the start, so it bounds the goal and GPS observations."""
+    shape = map_shape if map_shape is not None else config.mapping.shape_for(None)
+    return float(max(shape) * config.mapping.resolution)
 
 
-def observation_space(config: Config, task: str) -> spaces.Dict:
+def map_memory_bytes(map_shape: tuple[int, int], config: Config) -> float:
+    """Estimated peak bytes of the agent's maps: the observed log-odds (3 float32) and masks, and per
+    ensemble member its running averages plus the member beliefs a snapshot reads (measured 87 B per
+    cell with 4 members)."""
+    return float(map_shape[0]) * map_shape[1] * (32 + 16 * config.predictor.members)
+
+
+def building_extent(scene: Scene) -> tuple[float, float]:
+    """Width and depth (m) of the scene's boxes: the building."""
+    x0, y0, x1, y1 = scene.bounds_xy()
+    return float(x1 - x0), float(y1 - y0)
+
+
+def check_scene_memory(scene: Scene, config: Config) -> None:
+    """One ValueError line naming the scene's source and the estimate when its GT grids and the agent's
+    map would need more than `scene.max_memory_gb`; checked before either is allocated."""
+    width, depth = building_extent(scene)
+    shape = config.mapping.shape_for(float(np.hypot(width, depth)))
+    needed = geometry_memory_bytes(width, depth, config.scene) + map_memory_bytes(shape, config)
+    limit = config.scene.max_memory_gb
+    if needed > limit * 2**30:
+        raise ValueError(f"scene '{scene_source(scene)}': GT grids for {width:.0f} x {depth:.0f} m and a "
+                         f"{shape[0]} x {shape[1]} agent's map (mapping.global_shape) would need an "
+                         f"estimated {format_bytes(needed)}, more than scene.max_memory_gb = {limit:g}")
+
+
+def scene_map_shape(config: Config, scene: Scene) -> tuple[int, int]:
+    """The agent's global map (H, W) in `scene`: `auto` sized to the building, else the explicit shape."""
+    return config.mapping.shape_for(float(np.hypot(*building_extent(scene))))
+
+
+def check_map_holds(config: Config, scene: Scene, start_xy, shape: tuple[int, int]) -> None:
+    """An explicit `mapping.global_shape` must reach the building's farthest corner from the start within
+    the map's side (the bound of `map_reach`); else one ValueError line naming it. `auto` always does."""
+    m = config.mapping
+    if m.global_shape == "auto":
+        return
+    x0, y0, x1, y1 = scene.bounds_xy()
+    corners = np.array([[x0, y0], [x1, y0], [x0, y1], [x1, y1]])
+    farthest = float(np.linalg.norm(corners - np.asarray(start_xy, dtype=float)[:2], axis=1).max())
+    side = min(shape) * m.resolution
+    if farthest > side:
+        raise ValueError(f"mapping.global_shape {list(shape)} ({side:.1f} m) cannot hold scene "
+                         f"'{scene.name}': its farthest corner lies {farthest:.1f} m from the start; "
+                         f"use mapping.global_shape=auto or a larger map")
+
+
+def observation_space(config: Config, task: str, map_shape: tuple[int, int] | None = None) -> spaces.Dict:
     s = config.sensor
     odometry = odometry_bound(config).astype(np.float32)
-    reach = np.float32(map_reach(config))
+    reach = np.float32(map_reach(config, map_shape))
     obs = {
         "depth": spaces.Box(0.0, s.max_depth, (s.height, s.width, 1), np.float32),
         "odometry": spaces.Box(-odometry, odometry, dtype=np.float32),
@@ -142,22 +197,27 @@ class UpenEnv(gym.Env):
         self._geometry: SceneGeometry | None = None
         self._renderer: DepthRenderer | None = None
         self._robot: Robot | None = None
+        self.map_shape: tuple[int, int] | None = None  # the agent's map for the episode (after reset)
 
     # ----- scene cache ------------------------------------------------------------------------
-    def _use_scene(self, name: str, scene: Scene | None) -> None:
-        if self._geometry is not None and name == self._scene_name and scene in (None, self._geometry.scene):
+    def _use_scene(self, reference: str, scene: Scene | None, name: str | None = None) -> None:
+        """Make `scene`, else the one `self._scenes` holds under `reference` or `name`, else the one
+        `load_scene(reference)` loads, the current scene (cached by reference)."""
+        if (self._geometry is not None and reference == self._scene_name
+                and scene in (None, self._geometry.scene)):
             return
         if scene is None:
-            scene = self._scenes.get(name)
+            scene = self._scenes.get(reference) or self._scenes.get(name)
         if scene is None:
-            scene = load_scene(name, self.config.scene)
+            scene = load_scene(reference, self.config.scene)
+        check_scene_memory(scene, self.config)
         self._geometry = SceneGeometry.from_scene(scene, self.config)
         self._renderer = DepthRenderer(scene, self.config.sensor)
-        self._scene_name = name
+        self._scene_name = reference
 
     def _default_episode(self, scene_option, seed: int) -> Episode:
         if isinstance(scene_option, Scene):
-            name = scene_option.name
+            name = scene_source(scene_option)
         elif scene_option is not None:
             name = str(scene_option)
         elif self._scenes:
@@ -187,8 +247,10 @@ class UpenEnv(gym.Env):
                 raise ValueError(f"episode {episode.episode_id}: task 'pointnav' needs a PointNavEpisode")
             if not isinstance(episode, (ExploreEpisode, PointNavEpisode)):
                 raise ValueError(f"options['episode'] must be an episode, got {type(episode).__name__}")
-            self._use_scene(episode.scene, scene_option if isinstance(scene_option, Scene) else None)
+            scene = scene_option if isinstance(scene_option, Scene) else None
+            self._use_scene(episode.source, scene, episode.scene)
             validate_episode(episode, self._geometry, "reset")
+        self._size_map()
         noise = self.config.noise
         actuation = None
         if noise.actuation:
@@ -205,13 +267,21 @@ class UpenEnv(gym.Env):
             self._goal = np.asarray(episode.goal_xy, dtype=float)
             goal_in_start = between(self._start_pose, [self._goal[0], self._goal[1], self._start_pose[2]])
             self._pointgoal = goal_in_start[:2].astype(np.float32)
-            reach, offset = map_reach(self.config), float(np.abs(self._pointgoal).max())
+            reach, offset = map_reach(self.config, self.map_shape), float(np.abs(self._pointgoal).max())
             if offset > reach:
                 raise ValueError(f"episode {episode.episode_id}: the goal lies {offset:.1f} m from the start "
                                  f"along x or y, beyond the agent's map side {reach:.1f} m "
                                  "(mapping.global_shape x mapping.resolution)")
             self._geodesic = self._geodesic_now()
+        check_map_holds(self.config, self._geometry.scene, self._start_pose[:2], self.map_shape)
         return self._observation(np.zeros(3)), {"collided": False}
+
+    def _size_map(self) -> None:
+        """`map_shape` for this scene, and the position bounds of the observations that follow it."""
+        shape = scene_map_shape(self.config, self._geometry.scene)
+        if shape != self.map_shape:
+            self.map_shape = shape
+            self.observation_space = observation_space(self.config, self.task, shape)
 
     def step(self, action):
         if self._robot is None:

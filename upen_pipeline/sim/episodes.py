@@ -3,11 +3,15 @@
 File format (habitat's PointNav layout, in OUR world frame):
 
     {"format": "upen-episodes-v1", "episode_set": ..., "split": ..., "seed": ...,
-     "episodes": [{"episode_id": "0", "scene_id": "test:3",
+     "episodes": [{"episode_id": "0", "scene_id": "test:3",   # or "maps/office.yaml" + "scene_name"
                    "start_position": [x, y, 0.0],            # metres, world frame, z = floor
                    "start_rotation": [0, 0, sin(yaw/2), cos(yaw/2)],   # quaternion [x, y, z, w] about +z
                    "goals": [{"position": [x, y, 0.0], "radius": 0.2}],  # [] for exploration
                    "info": {"geodesic_distance", "euclidean_distance", "geo_to_euclid_ratio", "difficulty"}}]}
+
+`scene_id` is what `catalog.load_scene` loads (an episode's `source`): a split name, or a floor-plan
+file written relative to the episode file's folder and resolved against it on reading (absolute in
+memory), so the two move together; `scene_name`, the short display name (`scene`), when it differs.
 
 Generation is rejection sampling as habitat's / the authors' generator: draw a goal on a large enough
 island, draw starts, reject on distance, GEDR or a failed greedy-follower replay. Same seed, same
@@ -30,30 +34,37 @@ from upen_pipeline.actions import Action
 from upen_pipeline.config import Config
 from upen_pipeline.geometry import wrap_angle
 from upen_pipeline.map_classes import OCCUPIED, UNKNOWN
-from upen_pipeline.sim.catalog import load_scene
+from upen_pipeline.sim.catalog import load_scene, scene_source, source_from, source_relative_to
 from upen_pipeline.sim.geodesic import SceneGeometry
 from upen_pipeline.sim.robot import Robot
 
 FORMAT = "upen-episodes-v1"
 
 
+class _SourceOrName:
+    def __post_init__(self):  # an episode made without a source is loaded by its scene's name
+        object.__setattr__(self, "source", self.source or self.scene)
+
+
 @dataclass(frozen=True)
-class ExploreEpisode:
+class ExploreEpisode(_SourceOrName):
     episode_id: str
-    scene: str
+    scene: str  # display name
     start_pose: tuple[float, float, float]
+    source: str = ""  # what `load_scene` loads (split name or floor-plan path); "" = the scene's name
 
 
 @dataclass(frozen=True)
-class PointNavEpisode:
+class PointNavEpisode(_SourceOrName):
     episode_id: str
-    scene: str
+    scene: str  # display name
     start_pose: tuple[float, float, float]
     goal_xy: tuple[float, float]
     geodesic_distance: float
     euclidean_distance: float
     gedr: float
     difficulty: str
+    source: str = ""  # what `load_scene` loads (split name or floor-plan path); "" = the scene's name
 
 
 Episode = ExploreEpisode | PointNavEpisode
@@ -198,13 +209,13 @@ def generate_scene_episodes(
 ) -> list[Episode]:
     """Up to `count` episodes of one scene (fewer when the rejection budget runs out)."""
     spec, config = episode_set(set_name), config or Config()
-    nav, name = geometry.navigable, geometry.scene.name
+    nav, name, source = geometry.navigable, geometry.scene.name, scene_source(geometry.scene)
     rng = _scene_rng(seed, name)
     episodes: list[Episode] = []
     if not spec.pointnav:
         for i in range(count):
             start = _start_pose(nav.sample_navigable(rng, nav.largest_component()), rng)
-            episodes.append(ExploreEpisode(str(id_offset + i), name, start))
+            episodes.append(ExploreEpisode(str(id_offset + i), name, start, source=source))
         return episodes
     for _ in range(max_goals):
         if len(episodes) == count:
@@ -234,6 +245,7 @@ def generate_scene_episodes(
                     euclidean_distance=euclid,
                     gedr=float(geo / euclid),
                     difficulty=spec.fixed_difficulty or difficulty_of(geo),
+                    source=source,
                 )
             )
             break  # one episode per goal, as habitat draws a fresh pair each time
@@ -249,8 +261,8 @@ def generate_episodes(
 ) -> tuple[list[Episode], dict[str, int]]:
     """Episodes for each scene (a `Scene` or a name for `catalog.load_scene`), ids unique over the set.
 
-    Returns the episodes and, per scene, how many were found (less than `per_scene` when the scene
-    has too few valid pairs, e.g. no U-turns for pointnav-hard).
+    Returns the episodes and, per scene source, how many were found (less than `per_scene` when the
+    scene has too few valid pairs, e.g. no U-turns for pointnav-hard).
     """
     config = config or Config()
     episode_set(set_name)
@@ -261,7 +273,7 @@ def generate_episodes(
     for scene in scenes:
         geometry = SceneGeometry.from_scene(_as_scene(scene, config), config)
         new = generate_scene_episodes(geometry, set_name, per_scene, seed, config, id_offset=len(episodes))
-        found[geometry.scene.name] = len(new)
+        found[scene_source(geometry.scene)] = len(new)
         episodes.extend(new)
     return episodes, found
 
@@ -277,16 +289,20 @@ def _quaternion_z(yaw: float) -> list[float]:
     return [0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)]
 
 
-def episode_to_dict(ep: Episode, goal_radius: float = 0.2) -> dict:
+def episode_to_dict(ep: Episode, goal_radius: float = 0.2, folder: str | Path | None = None) -> dict:
+    """The habitat-style record; a floor-plan `scene_id` relative to `folder` when given (the episode
+    file's folder), else as the episode holds it."""
     x, y, yaw = ep.start_pose
     out = {
         "episode_id": ep.episode_id,
-        "scene_id": ep.scene,
+        "scene_id": ep.source if folder is None else source_relative_to(ep.source, folder),
         "start_position": [x, y, 0.0],
         "start_rotation": _quaternion_z(yaw),
         "goals": [],
         "info": {},
     }
+    if ep.scene != ep.source:
+        out["scene_name"] = ep.scene
     if isinstance(ep, PointNavEpisode):
         out["goals"] = [{"position": [ep.goal_xy[0], ep.goal_xy[1], 0.0], "radius": goal_radius}]
         out["info"] = {
@@ -302,7 +318,8 @@ def save_episodes(episodes: Sequence[Episode], path: str | Path, goal_radius: fl
     """Write a habitat-style `.json.gz` (extra keyword metadata goes to the top level)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    data = {"format": FORMAT, **meta, "episodes": [episode_to_dict(e, goal_radius) for e in episodes]}
+    records = [episode_to_dict(e, goal_radius, path.parent) for e in episodes]
+    data = {"format": FORMAT, **meta, "episodes": records}
     tmp = path.with_name(path.name + ".tmp")
     with gzip.open(tmp, "wt", encoding="utf-8") as f:
         json.dump(data, f)
@@ -310,14 +327,17 @@ def save_episodes(episodes: Sequence[Episode], path: str | Path, goal_radius: fl
     return path
 
 
-def episode_from_dict(d: dict, where: str = "episode") -> Episode:
-    """Inverse of `episode_to_dict` (no validation against the scene)."""
-    return _episode_from_dict(d, where)
+def episode_from_dict(d: dict, where: str = "episode", folder: str | Path | None = None) -> Episode:
+    """Inverse of `episode_to_dict` (no validation against the scene); a relative floor-plan
+    `scene_id` is resolved against `folder` when given, else left relative to the working directory."""
+    return _episode_from_dict(d, where, folder)
 
 
-def _episode_from_dict(d: dict, where: str) -> Episode:
+def _episode_from_dict(d: dict, where: str, folder: str | Path | None = None) -> Episode:
     try:
-        eid, scene = str(d["episode_id"]), str(d["scene_id"])
+        eid, source = str(d["episode_id"]), str(d["scene_id"])
+        scene = str(d.get("scene_name") or source)
+        source = source if folder is None else source_from(source, folder)
         pos, rot = [float(v) for v in d["start_position"]], [float(v) for v in d["start_rotation"]]
         goals = d.get("goals") or []
         info = d.get("info") or {}
@@ -330,7 +350,7 @@ def _episode_from_dict(d: dict, where: str) -> Episode:
         raise ValueError(f"{where}: start_rotation {rot} is not a unit quaternion about +z")
     start = (pos[0], pos[1], float(wrap_angle(2.0 * math.atan2(rot[2], rot[3]))))
     if not goals:
-        return ExploreEpisode(eid, scene, start)
+        return ExploreEpisode(eid, scene, start, source=source)
     try:
         gx, gy = (float(v) for v in goals[0]["position"][:2])
         distances = [float(info[k]) for k in ("geodesic_distance", "euclidean_distance",
@@ -340,7 +360,7 @@ def _episode_from_dict(d: dict, where: str) -> Episode:
         raise ValueError(f"{where}: malformed goal or info ({type(e).__name__}: {e})") from None
     if not all(map(math.isfinite, [gx, gy, *distances])):
         raise ValueError(f"{where}: goal ({gx}, {gy}) and its distances must be finite")
-    return PointNavEpisode(eid, scene, start, (gx, gy), *distances, difficulty=difficulty)
+    return PointNavEpisode(eid, scene, start, (gx, gy), *distances, difficulty=difficulty, source=source)
 
 
 def read_episode_file(path: str | Path) -> tuple[list[Episode], dict]:
@@ -358,7 +378,7 @@ def read_episode_file(path: str | Path) -> tuple[list[Episode], dict]:
         raise ValueError(f"episode file '{path}' is damaged: {_damage(e)}") from None
     if not isinstance(data, dict) or not isinstance(data.get("episodes"), list):
         raise ValueError(f"{path}: expected a JSON object with an 'episodes' list")  # noqa: TRY004 (bad file content)
-    episodes = [_episode_from_dict(d, str(path)) for d in data["episodes"]]
+    episodes = [_episode_from_dict(d, str(path), path.parent) for d in data["episodes"]]
     seen: set[str] = set()
     for ep in episodes:
         if ep.episode_id in seen:  # results are keyed by id: a second one would be taken as done
@@ -418,8 +438,8 @@ def load_episodes(
 ) -> list[Episode]:
     """Read and (by default) validate every episode against its scene.
 
-    `scenes` maps scene ids to `Scene` objects (or is a callable id -> Scene); ids it lacks are
-    loaded with `catalog.load_scene`.
+    `scenes` maps scene names (or sources) to `Scene` objects (or is a callable source -> Scene);
+    scenes it lacks are loaded from the episode's source with `catalog.load_scene`.
     """
     config = config or Config()
     episodes, _ = read_episode_file(path)
@@ -427,21 +447,22 @@ def load_episodes(
         return episodes
     cache: dict[str, SceneGeometry] = {}
     for ep in episodes:
-        if ep.scene not in cache:
-            cache[ep.scene] = SceneGeometry.from_scene(_lookup_scene(ep.scene, scenes, config, path), config)
-        validate_episode(ep, cache[ep.scene], str(path))
+        if ep.source not in cache:
+            cache[ep.source] = SceneGeometry.from_scene(_lookup_scene(ep, scenes, config, path), config)
+        validate_episode(ep, cache[ep.source], str(path))
     return episodes
 
 
-def _lookup_scene(scene_id: str, scenes: SceneSource, config: Config, path):
+def _lookup_scene(ep: Episode, scenes: SceneSource, config: Config, path):
     if callable(scenes):
-        return scenes(scene_id)
-    if scenes is not None and scene_id in scenes:
-        return scenes[scene_id]
+        return scenes(ep.source)
+    for key in (ep.source, ep.scene):
+        if scenes is not None and key in scenes:
+            return scenes[key]
     try:
-        return _as_scene(scene_id, config)
+        return _as_scene(ep.source, config)
     except (ValueError, FileNotFoundError) as e:
-        raise ValueError(f"{path}: scene '{scene_id}' cannot be loaded: {e}") from None
+        raise ValueError(f"{path}: scene '{ep.source}' cannot be loaded: {e}") from None
 
 
 # ----- statistics -------------------------------------------------------------------------------

@@ -4,6 +4,10 @@ Both are first turned into a 3-class grid (row = y, 0 unknown, 1 occupied, 2 fre
 occupied cells become wall boxes of `SceneConfig.floorplan_wall_height` (horizontal runs merged, and
 identical runs in consecutive rows merged into one box), free and occupied cells get a floor slab,
 and a ceiling covers the plan. Unknown cells get no floor, so the camera sees nothing there.
+
+The scene's `name` is the file's stem (HouseExpo: its `id`), its `source` the file's absolute path.
+A plan whose grids would need more than `SceneConfig.max_memory_gb` is refused before they are made:
+the map image by its pixel count, the simulator's GT grids by the extent of the plan's known cells.
 """
 
 from __future__ import annotations
@@ -17,9 +21,11 @@ from PIL import Image, UnidentifiedImageError
 from upen_pipeline.config import SceneConfig, load_yaml
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.map_classes import FREE, OCCUPIED, UNKNOWN
+from upen_pipeline.sim.geodesic import format_bytes, geometry_memory_bytes
 from upen_pipeline.sim.scene import Scene
 
 _SLAB = 0.1
+IMAGE_BYTES_PER_PIXEL = 48  # reading and classifying a map image (float channel mean, masks); measured 19
 _ROS_REQUIRED = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
 _ROS_MODES = ("trinary", "scale", "raw")
 
@@ -31,15 +37,16 @@ def load_floorplan(path: str | Path, config: SceneConfig | None = None) -> Scene
     if not path.is_file():
         raise FileNotFoundError(f"floor-plan file '{path}' does not exist")
     suffix = path.suffix.lower()
+    source = str(path.absolute())
     if suffix in (".yaml", ".yml"):
-        grid, spec = read_ros_map(path)
-        return scene_from_grid(path.stem, grid, spec, config.floorplan_wall_height, source=f"ros:{path}")
+        grid, spec = read_ros_map(path, config)
+        return scene_from_grid(path.stem, grid, spec, config.floorplan_wall_height, source=source)
     if suffix == ".json":
         grid, spec, rooms, name = read_houseexpo(
-            path, config.gt_resolution, float(np.mean(config.wall_thickness))
+            path, config.gt_resolution, float(np.mean(config.wall_thickness)), config
         )
         return scene_from_grid(
-            name, grid, spec, config.floorplan_wall_height, num_rooms=rooms, source=f"houseexpo:{path}"
+            name, grid, spec, config.floorplan_wall_height, num_rooms=rooms, source=source
         )
     raise ValueError(f"floor-plan file '{path}': unsupported type '{suffix}' (expected .yaml, .yml or .json)")
 
@@ -55,7 +62,22 @@ def _number(path: Path, key: str, value, lo: float | None = None, hi: float | No
     return float(value)
 
 
-def read_ros_map(path: str | Path) -> tuple[np.ndarray, GridSpec]:
+def check_memory(path: Path, what: str, needed: float, config: SceneConfig) -> None:
+    """One ValueError line naming the file and the estimate when `needed` bytes exceed the limit."""
+    limit = config.max_memory_gb
+    if needed > limit * 2**30:
+        raise ValueError(f"floor-plan file '{path}': {what} would need an estimated "
+                         f"{format_bytes(needed)}, more than scene.max_memory_gb = {limit:g}")
+
+
+def _check_extent(path: Path, lo, hi, config: SceneConfig) -> None:
+    """Refuse a plan whose known cells span more than the simulator's GT grids can hold."""
+    width, height = (float(v) for v in np.asarray(hi, dtype=float) - np.asarray(lo, dtype=float))
+    needed = geometry_memory_bytes(width, height, config)
+    check_memory(path, f"the GT grids of its {width:.0f} x {height:.0f} m plan", needed, config)
+
+
+def read_ros_map(path: str | Path, config: SceneConfig | None = None) -> tuple[np.ndarray, GridSpec]:
     """(grid, spec) of a ROS map, with map_server's semantics.
 
     The pixel value v is the mean of its colour channels; p = (255 - v) / 255, or v / 255 with
@@ -63,8 +85,9 @@ def read_ros_map(path: str | Path) -> tuple[np.ndarray, GridSpec]:
     the partial cells between the thresholds also count as unknown; in 'raw' mode v is the occupancy
     value itself, 0..100). Image row 0 is the top of the map (the largest y) and `origin` is the pose
     of the lower-left pixel; its yaw must be a multiple of 90 degrees (scenes are axis-aligned).
+    `config` sets the memory limit (see the module's docstring).
     """
-    path = Path(path)
+    path, config = Path(path), config or SceneConfig()
     meta = load_yaml(path, "map file")
     missing = [k for k in _ROS_REQUIRED if k not in meta]
     if missing:
@@ -75,9 +98,14 @@ def read_ros_map(path: str | Path) -> tuple[np.ndarray, GridSpec]:
         raise ValueError(f"map file '{path}': 'negate' must be 0 or 1, got {negate!r}")
     occ_th, free_th, mode = _ros_thresholds(path, meta)
     quarter_turns = _quarter_turns(path, yaw)
-    value = _read_map_image(path, _ros_image_path(path, meta), mode)
+    value = _read_map_image(path, _ros_image_path(path, meta), mode, config)
     grid = _classify(255.0 - value if negate else value, mode, occ_th, free_th)
     grid = np.flipud(grid)  # image row 0 is the top; grid row 0 is the bottom (smallest y)
+    known = grid != UNKNOWN
+    rows, cols = np.flatnonzero(known.any(axis=1)), np.flatnonzero(known.any(axis=0))
+    if len(rows):  # the scene spans the known cells only (unknown ones get no box)
+        lo, hi = np.array([cols[0], rows[0]]), np.array([cols[-1], rows[-1]]) + 1
+        _check_extent(path, lo * resolution, hi * resolution, config)
     return _rotate_grid(grid, resolution, (ox, oy), quarter_turns)
 
 
@@ -139,11 +167,14 @@ def _quarter_turns(path: Path, yaw: float) -> int:
     return k % 4
 
 
-def _read_map_image(yaml_path: Path, image_path: Path, mode: str) -> np.ndarray:
+def _read_map_image(yaml_path: Path, image_path: Path, mode: str, config: SceneConfig) -> np.ndarray:
     """Mean of the colour channels (H, W) as float, as map_server takes it: the alpha channel joins the
-    mean in trinary mode and is left out in scale / raw mode."""
+    mean in trinary mode and is left out in scale / raw mode. Refused by its size before it is read."""
     try:
-        with Image.open(image_path) as im:
+        with Image.open(image_path) as im:  # opening reads the header only
+            width, height = im.size
+            check_memory(yaml_path, f"reading its {width} x {height} image '{image_path.name}'",
+                         float(width) * height * IMAGE_BYTES_PER_PIXEL, config)
             im.load()
             if im.mode in ("I;16", "I;16B", "I;16L", "I", "F"):
                 raise ValueError(
@@ -181,11 +212,12 @@ def _rotate_grid(
 # HouseExpo
 # ----------------------------------------------------------------------------------------------
 def read_houseexpo(
-    path: str | Path, resolution: float, wall_thickness: float
+    path: str | Path, resolution: float, wall_thickness: float, config: SceneConfig | None = None
 ) -> tuple[np.ndarray, GridSpec, int, str]:
     """(grid, spec, room count, name) from a HouseExpo JSON: polygon interior free, a wall of
-    `wall_thickness` just outside its boundary (so the free area is the polygon's area)."""
-    path = Path(path)
+    `wall_thickness` just outside its boundary (so the free area is the polygon's area). `config` sets
+    the memory limit, checked before the grid is made."""
+    path, config = Path(path), config or SceneConfig()
     if not path.is_file():
         raise FileNotFoundError(f"HouseExpo file '{path}' does not exist")
     try:
@@ -209,6 +241,7 @@ def read_houseexpo(
                 f"HouseExpo file '{path}': 'bbox' must be {{'min': [x, y], 'max': [x, y]}}"
             ) from None
     pad = wall_thickness + 2 * resolution
+    _check_extent(path, lo - pad, hi + pad, config)
     x0, y0 = np.floor((lo - pad) / resolution) * resolution
     x1, y1 = np.ceil((hi + pad) / resolution) * resolution
     spec = GridSpec(

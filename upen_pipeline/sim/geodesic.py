@@ -16,13 +16,21 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from upen_pipeline.config import Config
+from upen_pipeline.config import Config, SceneConfig
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.map_classes import FREE
 from upen_pipeline.sim.scene import Scene
 
 # Scenes are checked for this radius (m), fixed so that a robot config does not change the scene set.
 ROBOT_RADIUS = 0.18
+COLLISION_RESOLUTION = 0.025  # m: the finer GT the robot's collisions are checked against
+GT_MARGIN = 0.5  # m: what `Scene.grid_spec` adds around the boxes by default
+FIELD_CACHE_SIZE = 16  # distance fields kept per scene (one per goal cell)
+# Peak bytes per cell, measured with tracemalloc on floor plans (and rounded up): the collision grid's
+# clearance (EDT with its feature transform), and per GT cell the grids, the navigable labels, the
+# cached distance fields (float64 each) and the scratch of the fast-marching solver and the metrics.
+FINE_CELL_BYTES = 40
+GT_CELL_BYTES = 48 + 8 * FIELD_CACHE_SIZE
 _FOUR = ndimage.generate_binary_structure(2, 1)
 _NEIGHBOURS8 = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
@@ -88,7 +96,7 @@ class NavigableGrid:
         robot_radius: float,
         clearance: ClearanceField | None = None,
         method: str = "fmm",
-        cache_size: int = 16,
+        cache_size: int = FIELD_CACHE_SIZE,
     ):
         if method not in ("fmm", "dijkstra"):
             raise ValueError(f"geodesic method must be 'fmm' or 'dijkstra', got '{method}'")
@@ -286,7 +294,8 @@ class SceneGeometry:
     navigable: NavigableGrid
 
     @classmethod
-    def from_scene(cls, scene: Scene, config: Config | None = None, collision_resolution: float = 0.025):
+    def from_scene(cls, scene: Scene, config: Config | None = None,
+                   collision_resolution: float = COLLISION_RESOLUTION):
         """GT at `config.scene.gt_resolution`; collisions against a finer GT (`collision_resolution`)."""
         config = config or Config()
         band = (config.mapping.obstacle_height, config.mapping.ceiling_cut)
@@ -295,3 +304,20 @@ class SceneGeometry:
         clearance = ClearanceField.from_scene(scene, fine, *band)
         navigable = NavigableGrid(gt, spec, config.robot.radius, clearance=clearance)
         return cls(scene, gt, spec, clearance, navigable)
+
+
+def geometry_memory_bytes(width_m: float, height_m: float, config: SceneConfig,
+                          collision_resolution: float = COLLISION_RESOLUTION) -> float:
+    """Estimated peak bytes of the `SceneGeometry` (and its distance fields) of a scene whose boxes span
+    `width_m` x `height_m`, from the grid sizes alone: callers check it before any grid is allocated."""
+    def cells(resolution: float) -> float:
+        margin = 2 * GT_MARGIN
+        return np.ceil((width_m + margin) / resolution) * np.ceil((height_m + margin) / resolution)
+
+    fine = min(collision_resolution, config.gt_resolution)
+    return float(cells(config.gt_resolution) * GT_CELL_BYTES + cells(fine) * FINE_CELL_BYTES)
+
+
+def format_bytes(n: float) -> str:
+    """'12.3 GiB', or MiB below a tenth of a GiB."""
+    return f"{n / 2**30:.1f} GiB" if n >= 0.1 * 2**30 else f"{n / 2**20:.1f} MiB"
