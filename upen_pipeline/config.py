@@ -175,9 +175,10 @@ class PolicyConfig(_Section):
     a2: float = 0.5
     branch_length: float = Field(2.5, gt=0.0)
     explore_far: bool = True  # nothing uncertain within a branch: paths to the most uncertain places
-    # Exploration: a branch (or far path) must carry at least this mean member variance to be chosen for
-    # its uncertainty; below it the next mode decides (far places, then frontiers). Measured: with the
-    # latest-prediction member maps, branch means sit below 0.003 unless a branch reaches unseen space.
+    # Exploration: a local branch must carry at least this mean member variance to be chosen for its
+    # uncertainty; below it the far mode (paths to the most uncertain places), then frontiers decide.
+    # Measured: with the latest-prediction member maps, branch means sit below 0.003 unless a branch
+    # reaches unseen space, and choosing among such branches dithers in place.
     min_uncertainty: float = Field(0.003, ge=0.0)
     stg_distance: float = Field(2.5, gt=0.0)
     success_radius: float = Field(0.2, gt=0.0)

@@ -50,22 +50,35 @@ class FrontierPolicy(Policy):
         """`on_belief`: frontiers of the fused map (observed + predicted, as UPEN sees it) instead of
         the observed map alone."""
         self.robot_radius, self.config, self.on_belief = robot_radius, config or FrontierConfig(), on_belief
-        self.blacklist: list[np.ndarray] = []
+        self.reset()
 
     def reset(self) -> None:
-        self.blacklist = []
+        self.blacklist, self.forgotten = [], 0
+
+    def stats(self) -> dict:
+        return {"frontier_blacklist_resets": self.forgotten}
 
     def mark_unreachable(self, xy: np.ndarray) -> None:
         self.blacklist.append(np.asarray(xy, dtype=float))
 
     def plan(self, view, pose, goal, seed) -> Plan | None:
-        """Nearest reachable frontier of the known part of the map."""
+        """Nearest reachable frontier of the known part of the map.
+
+        When every frontier left is blacklisted, the blacklist is forgotten and the search runs again:
+        the map has changed since those goals failed, and stopping while a frontier remains is a stall.
+        """
         if self.on_belief and view.predicts:
             # Predicted void (outside the building) is no frontier: nothing there to explore.
             classes = np.where(view.void, np.uint8(OCCUPIED), view.belief_classes())
-            return self.nearest(classes, view.occupied, pose, view.spec)
-        known = view.around_observed(pose)
-        return self.nearest(known.observed_classes(), known.occupied, pose, known.spec)
+            arrays = (classes, view.occupied, pose, view.spec)
+        else:
+            known = view.around_observed(pose)
+            arrays = (known.observed_classes(), known.occupied, pose, known.spec)
+        plan = self.nearest(*arrays)
+        if plan is None and self.blacklist:
+            self.blacklist, self.forgotten = [], self.forgotten + 1
+            plan = self.nearest(*arrays)
+        return plan
 
     def nearest(self, classes: np.ndarray, occupied: np.ndarray, pose: np.ndarray,
                 spec: GridSpec) -> Plan | None:

@@ -222,7 +222,10 @@ class UpenExplore(_UpenPolicy):
     def _uncertain_places(self, space: GridPlanningSpace, variance, pose, seed: int,
                           spec: GridSpec, deadline: float | None) -> Plan | None:
         p = self.params
-        goals = uncertainty_peaks(variance, spec, pose, p.candidates, p.min_uncertainty, space)
+        # Far places are the most uncertain ones there are, however little: `min_uncertainty` decides
+        # whether a local branch is informative, not whether anything is left to learn (with the branch
+        # threshold here too the agent fell back to frontiers: 73 instead of 116 m^2 on test:16, T = 1000).
+        goals = uncertainty_peaks(variance, spec, pose, p.candidates, 0.0, space)
         paths = []
         for i, goal in enumerate(goals):
             found = paths_to_goal(space, pose[:2], goal, k=1, planner=p.planner, seed=seed + i,
@@ -235,7 +238,7 @@ class UpenExplore(_UpenPolicy):
             return None
         scores = self._scores(variance, paths, spec, seed)
         best = int(np.argmax(scores))
-        if not scores[best] > p.min_uncertainty:
+        if not scores[best] > 0.0:
             return None  # nothing uncertain anywhere reachable: the caller falls back to frontiers
         return Plan(stg=point_at_distance(paths[best], p.stg_distance), path=paths[best], candidates=paths,
                     scores=scores, reason="max mean uncertainty (far)")
