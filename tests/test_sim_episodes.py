@@ -12,13 +12,13 @@ from upen_pipeline.sim.episodes import (
     PointNavEpisode,
     generate_episodes,
     generate_scene_episodes,
-    greedy_follower,
     load_episodes,
     read_episode_file,
     save_episodes,
     table_iv_stats,
 )
 from upen_pipeline.sim.geodesic import SceneGeometry
+from upen_pipeline.sim.greedy_follower import greedy_follower
 from upen_pipeline.sim.robot import Robot
 from upen_pipeline.sim.scene import Scene
 
