@@ -1,6 +1,7 @@
 """Fitting the ensemble: each member a 1-member GroupedUNet with its own init seed and data subset.
 
-Cross-entropy with GT-unknown cells ignored, Adam, mirror augmentation, validation every epoch with
+Cross-entropy (GT-unknown, i.e. outside the building, learnt as the void class unless
+`train.void_class` is off), Adam, mirror augmentation, validation every epoch with
 early stopping; the best epochs are packed into one grouped ensemble. A checkpoint after every epoch
 makes a killed run continue exactly where it stopped.
 """

@@ -150,7 +150,7 @@ random navigable goals with the agent's own controller on the GT obstacles and t
 pose, one sample every {data["store_every"]} steps; GT crop = the scene GT cropped at the same pose (nearest).
 
 ## Training
-Cross-entropy over occupied/free/unknown logits, GT-unknown cells ignored; Adam lr {tc["lr"]},
+Cross-entropy over occupied/free/unknown logits, {_void_text(tc)}; Adam lr {tc["lr"]},
 batch {tc["batch_size"]}, left-right mirror augmentation, early stopping (patience
 {tc["patience"]}) on the validation loss. Each member: own init seed and own random
 {int(100 * tc["bootstrap_fraction"])}% subset ({training.get("subset_size")} samples).
@@ -159,6 +159,12 @@ Training: {process_min:.1f} process-minutes in {training.get("train_workers")} p
 2 shared cores; data generation {report.get("data_seconds", 0) / 60:.1f} min wall.
 {members}
 """
+
+
+def _void_text(tc: dict) -> str:
+    if tc.get("void_class", False):
+        return "GT-unknown cells (outside the building) learnt as the void class"
+    return "GT-unknown cells ignored"
 
 
 def _metrics(report: dict) -> str:
