@@ -39,7 +39,8 @@ def reachable_free(truth: GroundTruth) -> np.ndarray:
 
 def map_snapshot(agent: Agent, truth: GroundTruth, reference: np.ndarray) -> dict:
     cell = truth.spec.cell_area
-    belief = resample_to(agent.belief_classes(), agent.spec, truth.spec, truth.start_pose)
+    classes = agent.belief_classes()  # the agent's frame; computed once per snapshot
+    belief = resample_to(classes, agent.spec, truth.spec, truth.start_pose)
     observed = agent.mapper.observed.observed
     iou = metrics.map_iou(belief, truth.gt_map)
     out = {
@@ -51,7 +52,7 @@ def map_snapshot(agent: Agent, truth: GroundTruth, reference: np.ndarray) -> dic
         "coverage_percent": metrics.coverage_percent(observed, reference, agent.spec.cell_area, cell),
     }
     if agent.mapper.maps is not None and agent.mapper.maps.members > 1:
-        out.update(uncertainty_quality(agent.mapper, truth))  # on the maps the planner reads
+        out.update(uncertainty_quality(agent.mapper, truth, classes))  # on the maps the planner reads
     if agent.mapper.maps is not None:  # what prediction adds: the same map without its predicted cells
         seen = resample_to(agent.mapper.observed.classes(), agent.spec, truth.spec, truth.start_pose)
         out["map_accuracy_observed_m2"] = metrics.map_accuracy(seen, truth.gt_map, cell)

@@ -21,8 +21,9 @@ from upen_pipeline.mapping.grid import resample_to
 UNCERTAIN_VARIANCE = 0.01
 
 
-def uncertainty_quality(mapper, truth) -> dict:
-    """The three figures above for an agent's `mapper` against the episode's ground truth `truth`."""
+def uncertainty_quality(mapper, truth, belief_classes: np.ndarray | None = None) -> dict:
+    """The three figures above for an agent's `mapper` against the episode's ground truth `truth`;
+    `belief_classes`: the mapper's belief labels when the caller already has them."""
     spec = mapper.spec
     gt = resample_to(truth.gt_map, truth.spec, spec, between(truth.start_pose, np.zeros(3)))
     window = mapper.planning_window(np.zeros(3))  # every known cell (and the start)
@@ -37,7 +38,7 @@ def uncertainty_quality(mapper, truth) -> dict:
         out["uncertain_fraction_unobserved"] = float((v > UNCERTAIN_VARIANCE).mean())
         if np.ptp(v) > 0 and np.ptp(error) > 0:
             out["variance_error_spearman"] = float(stats.spearmanr(v, error).statistic)
-    belief = mapper.belief_classes()
+    belief = mapper.belief_classes() if belief_classes is None else belief_classes
     outside_free = (belief == FREE) & (gt == UNKNOWN)
     out["predicted_free_outside_m2"] = float(outside_free.sum() * spec.cell_area)
     return out
