@@ -38,7 +38,8 @@ def test_known_shares_correlation_and_free_area_outside(cfg):
     inside = predicted & (gt != UNKNOWN)
     right = np.zeros_like(predicted)
     right[:, 32:] = True  # crop columns 16.. land on map columns 32.. (the crop is centred on the map)
-    assert q["uncertain_fraction_unobserved"] == pytest.approx((inside & right).sum() / inside.sum(), abs=0.02)
+    expected = (inside & right).sum() / inside.sum()
+    assert q["uncertain_fraction_unobserved"] == pytest.approx(expected, abs=0.02)
     # The disagreement sits where the mean belief errs most (0.3 vs 0.1 against an all-free GT): rho > 0.
     assert q["variance_error_spearman"] > 0.5
     # Outside (GT unknown) and believed free: the predicted lower rows of the crop.
