@@ -17,13 +17,16 @@ class AlwaysEast(Policy):
 
     name = "always east"
 
+    def __init__(self):
+        self.calls = 0
+
     def plan(self, view, pose, goal, seed):
-        self.calls = getattr(self, "calls", 0) + 1
+        self.calls += 1
         stg = pose[:2] + np.array([1.0, 0.0])
         return Plan(stg=stg, path=np.array([pose[:2], stg]), reason="east")
 
     def stats(self):
-        return {"east_calls": getattr(self, "calls", 0)}
+        return {"east_calls": self.calls}
 
 
 @pytest.fixture

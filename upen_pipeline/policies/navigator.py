@@ -117,8 +117,7 @@ class Navigator:
         if out.action == Action.STOP and escape is not None and self.plan.source is not escape:
             # The controller cannot reach what the planner chose (the belief can call a cell free
             # that the observations the controller follows call occupied): try the escape policy.
-            plan = escape.plan(mapper.view(mapper.planning_window(pose, self.goal)), pose, self.goal,
-                               self._seed())
+            plan = escape.plan(mapper.view(bounds), pose, self.goal, self._seed())
             if plan is not None:
                 plan.source = escape
                 self.plan = plan
