@@ -15,9 +15,10 @@ def test_cli_show_and_stats(tmp_path, capsys):
     out = tmp_path / "scene.png"
     assert main(["show", "test:3", "--out", str(out)]) == 0
     assert out.stat().st_size > 10000
-    assert main(["stats", "test", "--count", "2"]) == 0
+    assert main(["stats", "test", "--count", "2", "--per-scene"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[2].startswith("test:0") and lines[3].startswith("test:1") and "median" in lines[-1]
+    assert any(line.startswith("Manhattan share of wall edges") for line in lines)
     assert main(["show", "test:1000"]) == 2
     assert "index 1000 out of range" in capsys.readouterr().err
 

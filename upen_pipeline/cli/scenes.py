@@ -5,7 +5,9 @@
     upen-scenes stats test --count 20
 
 `show` draws the GT map (origin lower), a rendered depth image from a start pose in the largest room,
-and the camera frustum on the map; `stats` prints free area, rooms, triangles and generation time.
+and the camera frustum on the map; `stats` prints the statistics real building floors are compared by
+(free area, footprint, clutter, clearance, Manhattan share: p25 / median / p75) beside those of real
+floors, and the generation time.
 """
 
 from __future__ import annotations
@@ -15,10 +17,11 @@ import sys
 import time
 
 import numpy as np
+from tqdm import tqdm
 
 from upen_pipeline.config import Config, load_config
-from upen_pipeline.map_classes import FREE
 from upen_pipeline.sim.catalog import load_scene, resolve_scenes
+from upen_pipeline.sim.scene_stats import format_comparison, scene_statistics, summarize
 
 
 def show(name: str, out: str, cfg: Config, pose: list[float] | None) -> None:
@@ -37,21 +40,24 @@ def show(name: str, out: str, cfg: Config, pose: list[float] | None) -> None:
     print(f"wrote {out}")
 
 
-def stats(spec: str, count: int | None, cfg: Config) -> None:
+def stats(spec: str, count: int | None, cfg: Config, per_scene: bool = False) -> None:
+    """The real-floor statistics (`sim/scene_stats.py`) over the scenes, beside the real floors' ranges."""
     names = resolve_scenes(spec, count)
-    print(f"{'scene':<24} {'free m2':>8} {'rooms':>5} {'triangles':>9} {'gen ms':>7}")
-    times = []
-    for name in names:
+    if per_scene:
+        print(f"{'scene':<24} {'free m2':>8} {'footprint':>9} {'rooms':>5} {'triangles':>9} {'gen ms':>7}")
+    times, rows = [], []
+    for name in tqdm(names, desc="scenes", unit="scene", disable=per_scene or len(names) < 5, leave=False):
         t0 = time.perf_counter()
         scene = load_scene(name, cfg.scene)
-        dt = time.perf_counter() - t0
-        times.append(dt)
+        times.append(time.perf_counter() - t0)
         gt, grid = scene.ground_truth(
             scene.grid_spec(cfg.scene.gt_resolution), cfg.mapping.obstacle_height, cfg.mapping.ceiling_cut
         )
-        free_m2 = float((gt == FREE).sum() * grid.cell_area)
-        print(f"{scene.name:<24} {free_m2:8.1f} {scene.num_rooms:5d} {len(scene.mesh_arrays()[1]):9d} "
-              f"{dt * 1e3:7.1f}")
+        rows.append(scene_statistics(gt, grid.resolution))
+        if per_scene:
+            print(f"{scene.name:<24} {rows[-1]['free_area_m2']:8.1f} {rows[-1]['footprint_m2']:9.1f} "
+                  f"{scene.num_rooms:5d} {len(scene.mesh_arrays()[1]):9d} {times[-1] * 1e3:7.1f}")
+    print(format_comparison(summarize(rows), len(names)))
     print(f"{len(names)} scenes, generation time median {np.median(times) * 1e3:.1f} ms, "
           f"max {max(times) * 1e3:.1f} ms")
 
@@ -67,9 +73,11 @@ def build_parser() -> argparse.ArgumentParser:
     p_show.add_argument("--out", default="scene.png", help="output image (PNG)")
     p_show.add_argument("--pose", type=float, nargs=3, metavar=("X", "Y", "YAW"),
                         help="robot pose (m, m, rad)")
-    p_stats = sub.add_parser("stats", help="free area, rooms, triangles, generation time per scene")
+    p_stats = sub.add_parser("stats", help="how much the scenes look like real building floors")
     p_stats.add_argument("scenes", help="split (test), split:index, a floor-plan file or a glob")
     p_stats.add_argument("--count", type=int, default=None, help="first COUNT scenes of a split")
+    p_stats.add_argument("--per-scene", action="store_true",
+                         help="also one line per scene (free area, footprint, rooms, triangles, time)")
     return parser
 
 
@@ -80,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "show":
             show(args.scene, args.out, cfg, args.pose)
         else:
-            stats(args.scenes, args.count, cfg)
+            stats(args.scenes, args.count, cfg, args.per_scene)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
