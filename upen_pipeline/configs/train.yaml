@@ -5,7 +5,7 @@ include: default.yaml
 seed: 0
 predictor: {members: 4, base_channels: 8, downsample: 2, threads: 2}
 train:
-  train_scenes: 60
+  train_scenes: 80
   val_scenes: 10
   episodes_per_scene: 2
   steps_per_episode: 200
@@ -14,11 +14,12 @@ train:
   data_dir: runs/train/data
   workers: 2
   threads: 1
-  bootstrap_fraction: 0.7
+  bootstrap_fraction: 0.5  # of the scenes: members disagree where only some have seen such a layout
+  subset_by: scene
   batch_size: 16
   lr: 1.0e-3
   weight_decay: 0.0
   max_epochs: 30
   patience: 3
   mirror_augment: true
-  max_minutes: 36
+  max_minutes: 32

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -26,6 +27,9 @@ class TrainConfig(BaseModel):
     threads: int = Field(1, ge=1)  # torch threads per training process
     # optimisation
     bootstrap_fraction: float = Field(0.7, gt=0.0, le=1.0)
+    # What a member's subset is drawn from: whole scenes (members then disagree on layouts only some of
+    # them have seen: epistemic uncertainty), or single samples (the authors' dataset_percentage).
+    subset_by: Literal["scene", "sample"] = "scene"
     batch_size: int = Field(16, ge=1)
     lr: float = Field(1e-3, gt=0.0)
     weight_decay: float = Field(0.0, ge=0.0)

@@ -31,6 +31,7 @@ class CropDataset:
         self.inputs = torch.from_numpy(np.concatenate([s["inputs"] for s in shards]))
         self.gt = torch.from_numpy(np.concatenate([s["gt"] for s in shards]))
         self.observed = torch.from_numpy(np.concatenate([s["observed"] for s in shards]))
+        self.scene_of = np.repeat(np.arange(len(shards)), [len(s["gt"]) for s in shards])  # shard = scene
 
     def __len__(self) -> int:
         return len(self.gt)

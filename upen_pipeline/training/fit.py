@@ -79,10 +79,17 @@ def validation_loss(model: GroupedUNet, data: CropDataset, batch_size: int = 32,
     return total / max(count, 1)
 
 
-def member_subset(n_samples: int, fraction: float, seed: int, member_index: int) -> np.ndarray:
-    """The member's own random subset (without replacement, as the authors' dataset_percentage)."""
+def member_subset(scene_of: np.ndarray, fraction: float, seed: int, member_index: int,
+                  by: str = "scene") -> np.ndarray:
+    """The member's own random subset of sample indices, drawn without replacement: `fraction` of the
+    scenes (all their samples) with by='scene', or of the samples (the authors' dataset_percentage)."""
     rng = np.random.default_rng([seed, 7919, member_index])
-    return np.sort(rng.choice(n_samples, size=max(1, int(np.rint(fraction * n_samples))), replace=False))
+    if by == "sample":
+        n = len(scene_of)
+        return np.sort(rng.choice(n, size=max(1, int(np.rint(fraction * n))), replace=False))
+    scenes = np.unique(scene_of)
+    chosen = rng.choice(scenes, size=max(1, int(np.rint(fraction * len(scenes)))), replace=False)
+    return np.flatnonzero(np.isin(scene_of, chosen))
 
 
 def run_id(cfg: Config, tcfg: TrainConfig, fingerprint: str, n_train: int) -> str:
@@ -142,7 +149,8 @@ class MemberTrainer:
               after_epoch=None) -> MemberResult:
         """Epochs until early stopping, `max_epochs` or the time budget (the member's total seconds,
         checked between batches); after_epoch(k, epoch) runs once each epoch's checkpoint is on disk."""
-        subset = member_subset(len(train), self.tcfg.bootstrap_fraction, self.cfg.seed, self.k)
+        subset = member_subset(train.scene_of, self.tcfg.bootstrap_fraction, self.cfg.seed, self.k,
+                               self.tcfg.subset_by)
         subset = torch.from_numpy(subset)
         while not self.record["done"]:
             started = time.perf_counter()
@@ -242,6 +250,7 @@ def train_ensemble(cfg: Config, tcfg: TrainConfig, train_paths: list[Path], val_
     workers = max(1, min(tcfg.workers, members))
     budget_s = None if tcfg.max_minutes is None else tcfg.max_minutes * 60.0 * workers / members
     n_train, n_val = count_samples(train_paths), count_samples(val_paths)
+    scene_of = np.repeat(np.arange(len(train_paths)), [count_samples([p]) for p in train_paths])
     run = run_id(cfg, tcfg, fingerprint, n_train)
     checkpoints = [member_checkpoint(checkpoint_dir, k) for k in range(members)]
     wall_started = time.perf_counter()
@@ -265,7 +274,8 @@ def train_ensemble(cfg: Config, tcfg: TrainConfig, train_paths: list[Path], val_
         "train_threads": tcfg.threads,
         "train_samples": n_train,
         "val_samples": n_val,
-        "subset_size": len(member_subset(n_train, tcfg.bootstrap_fraction, cfg.seed, 0)),
+        "subset_sizes": [len(member_subset(scene_of, tcfg.bootstrap_fraction, cfg.seed, k, tcfg.subset_by))
+                         for k in range(members)],
     }
     return pack_members([_single(cfg, r.best_state) for r in results]).eval(), summary
 

@@ -153,12 +153,21 @@ pose, one sample every {data["store_every"]} steps; GT crop = the scene GT cropp
 Cross-entropy over occupied/free/unknown logits, {_void_text(tc)}; Adam lr {tc["lr"]},
 batch {tc["batch_size"]}, left-right mirror augmentation, early stopping (patience
 {tc["patience"]}) on the validation loss. Each member: own init seed and own random
-{int(100 * tc["bootstrap_fraction"])}% subset ({training.get("subset_size")} samples).
+{int(100 * tc["bootstrap_fraction"])}% subset of the {_subset_unit(tc)} ({_subset_sizes(training)} samples).
 Training: {process_min:.1f} process-minutes in {training.get("train_workers")} parallel
 {training.get("train_threads")}-thread processes ({wall_min:.1f} min wall in the final invocation) on
 2 shared cores; data generation {report.get("data_seconds", 0) / 60:.1f} min wall.
 {members}
 """
+
+
+def _subset_unit(tc: dict) -> str:
+    return "samples" if tc.get("subset_by", "sample") == "sample" else "scenes"
+
+
+def _subset_sizes(training: dict) -> str:
+    sizes = training.get("subset_sizes", [training.get("subset_size")])
+    return ", ".join(str(s) for s in sizes)
 
 
 def _void_text(tc: dict) -> str:
