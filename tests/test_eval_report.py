@@ -235,3 +235,7 @@ def test_quick_suite_resumes_to_the_same_tables(tmp_path):
     meta = json.loads((out / "suite.json").read_text())
     statuses = [r["status"] for r in meta["runs"] if not r["skip"]]
     assert all("holds results of another config" in s for s in statuses), statuses
+    # --overwrite moves the whole suite aside and runs the new settings afresh.
+    assert suite.main(["--out", str(out), "--quick", "--seed", "1", "--overwrite"]) == 0
+    assert (tmp_path / "eval.old-1" / "report.json").is_file()
+    assert json.loads((out / "suite.json").read_text())["command"].endswith("--seed 1")

@@ -3,6 +3,7 @@
     upen-eval --out runs/eval            # make eval
     upen-eval --out runs/eval-noisy --noisy
     upen-eval --out runs/eval-quick --quick    # smoke size (tests, CI)
+    upen-eval --out runs/eval --overwrite      # start afresh: the old suite moves to runs/eval.old-N/
 
 One run directory per (task, method, setting) under --out; running the same command again resumes.
 Writes OUT/report.md, OUT/report.json, OUT/figures/*.png and OUT/suite.json (each run's `upen-run`
@@ -16,6 +17,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from upen_pipeline.eval.run_dir import move_aside
 from upen_pipeline.eval.suite import SIZES, build_report, execute, make_plan, save_plan
 
 COMMAND = "python -m upen_pipeline.cli.eval"
@@ -30,6 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--backend", choices=("serial", "process", "ray"), default=None)
     p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--overwrite", action="store_true",
+                   help="move an existing suite directory aside to OUT.old-N/ and start afresh (a suite "
+                        "of other settings or scenes is otherwise refused run by run)")
     return p
 
 
@@ -37,8 +42,11 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     out = Path(args.out)
-    command = f"{COMMAND} {shlex.join(argv)}"
+    # The recorded command resumes the suite: without --overwrite, which would move the results aside.
+    command = f"{COMMAND} {shlex.join(a for a in argv if a != '--overwrite')}"
     try:
+        if args.overwrite:
+            move_aside(out)
         out.mkdir(parents=True, exist_ok=True)
         plan = make_plan(SIZES["quick" if args.quick else "full"], out, args.noisy, args.seed, args.backend,
                          args.workers)
