@@ -17,6 +17,8 @@ from upen_pipeline.sim.procedural import generate_scene
 from upen_pipeline.sim.rooms import Room, footprint, split_rooms
 from upen_pipeline.sim.walls import DOOR_MARGIN, Door, adjacencies, choose_doors, interior, wall_rects
 
+CLASSIC = SceneConfig(style="classic")
+
 RES = 0.05
 RADIUS = 0.18
 N_SCENES = 20
@@ -38,8 +40,8 @@ PINNED = {
 
 
 @pytest.fixture(scope="module")
-def test_scenes():
-    scenes = [load_scene(name) for name in resolve_scenes("test", N_SCENES)]
+def test_scenes():  # this file tests the classic style (the realistic one: test_realistic_scenes.py)
+    scenes = [load_scene(name, CLASSIC) for name in resolve_scenes("test", N_SCENES)]
     return [(s, *s.ground_truth(s.grid_spec(RES))) for s in scenes]
 
 
@@ -49,7 +51,7 @@ def _sha(data: bytes) -> str:
 
 @pytest.mark.parametrize("name", sorted(PINNED))
 def test_generator_output_is_pinned(name):
-    scene = load_scene(name)
+    scene = load_scene(name, CLASSIC)
     gt, _ = scene.ground_truth(scene.grid_spec(RES))
     assert scene.boxes.dtype == np.float64 and gt.dtype == np.uint8
     got = (_sha(scene.boxes.tobytes()), _sha(gt.tobytes()), _sha(",".join(scene.kinds).encode()))
@@ -110,7 +112,7 @@ def test_two_rooms_get_one_door_and_six_walls():
 
 # ----- 20 test scenes ---------------------------------------------------------------------------------
 def test_rooms_free_area_walls_and_ceiling(test_scenes):
-    cfg = SceneConfig()
+    cfg = CLASSIC
     for scene, gt, spec in test_scenes:
         assert scene.num_rooms >= 3
         assert scene.num_rooms == sum(r["kind"] == "room" for r in scene.metadata["rooms"])

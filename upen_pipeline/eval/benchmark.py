@@ -161,15 +161,13 @@ def episode_report(agent: Agent, timing: dict) -> dict:
 # Sections
 # ----------------------------------------------------------------------------------------------
 def bench_sim(config: Config, repeats: int, scenes: int) -> dict:
-    from upen_pipeline.sim.catalog import scene_seed
-    from upen_pipeline.sim.procedural import generate_scene
     from upen_pipeline.sim.renderer import DepthRenderer
 
     names = resolve_scenes("test", count=scenes)
     generation, geometry_ms = [], []
     for name in names:
         t = time.perf_counter()
-        scene = generate_scene(scene_seed(name), config.scene, name=name)
+        scene = load_scene(name, config.scene)  # the configured style's generator
         generation.append((time.perf_counter() - t) * 1e3)
         t = time.perf_counter()
         SceneGeometry.from_scene(scene, config)

@@ -19,6 +19,7 @@ from pathlib import Path
 from upen_pipeline.config import SceneConfig
 from upen_pipeline.sim.floorplans import load_floorplan
 from upen_pipeline.sim.procedural import generate_scene
+from upen_pipeline.sim.realistic import generate_realistic_scene
 from upen_pipeline.sim.scene import Scene
 
 # split: (first seed, number of scenes)
@@ -63,12 +64,13 @@ def scene_seed(name: str) -> int:
 
 
 def load_scene(name_or_path: str, config: SceneConfig | None = None) -> Scene:
-    """A procedural scene by name ('test:3') or an imported floor plan by path (.yaml ROS map, .json
-    HouseExpo)."""
+    """A procedural scene by name ('test:3', generated in `config.style`) or an imported floor plan by
+    path (.yaml ROS map, .json HouseExpo)."""
     config = config or SceneConfig()
     text = str(name_or_path)
     if _is_split_name(text):
-        return replace(generate_scene(scene_seed(text), config, name=text), source=text)
+        generate = generate_realistic_scene if config.style == "realistic" else generate_scene
+        return replace(generate(scene_seed(text), config, name=text), source=text)
     if _looks_like_path(text):
         return load_floorplan(text, config)
     raise _unknown_scene(text)
