@@ -30,7 +30,10 @@ class _Section(BaseModel):
 class SceneConfig(_Section):
     """Procedural scenes and floor-plan import."""
 
-    free_area_m2: tuple[float, float] = (40.0, 250.0)
+    # Generator of the split scenes: "realistic" (angled walls, open plan, dense small furniture, matched
+    # to real floors) or "classic" (axis-aligned guillotine rooms, few large pieces).
+    style: Literal["realistic", "classic"] = "realistic"
+    free_area_m2: tuple[float, float] = (40.0, 250.0)  # classic only; realistic is sized by its footprint
     wall_thickness: tuple[float, float] = (0.10, 0.20)
     ceiling_height: tuple[float, float] = (2.5, 3.0)
     door_width: tuple[float, float] = (0.8, 1.0)
@@ -38,6 +41,13 @@ class SceneConfig(_Section):
     furniture_per_room: tuple[int, int] = (1, 4)
     floorplan_wall_height: float = Field(2.6, gt=0.3)
     gt_resolution: float = Field(0.05, gt=0.0)
+    # realistic only: building footprint (m^2), log-normal about the median of real floors, clipped to range
+    footprint_m2: tuple[float, float] = (40.0, 400.0)
+    footprint_median_m2: float = Field(158.0, gt=0.0)
+    outer_wall_thickness: tuple[float, float] = (0.15, 0.30)  # realistic only (m)
+    inner_wall_thickness: tuple[float, float] = (0.08, 0.15)  # realistic only (m)
+    slanted_wall_share: float = Field(0.45, ge=0.0, le=1.0)  # realistic only: partitions off the axes
+    furniture_density: float = Field(0.6, ge=0.0)  # realistic only: pieces tried per m^2 of room floor
     # A floor plan whose GT grids or agent's map would need more (estimated before allocating) is refused.
     max_memory_gb: float = Field(8.0, gt=0.0)
 
@@ -79,6 +89,9 @@ class MappingConfig(_Section):
     proj_max_depth: float = Field(3.0, gt=0.0)
     obstacle_height: float = Field(0.25, ge=0.0)  # above the floor: occupied
     ceiling_cut: float = Field(2.25, gt=0.0)  # above the floor: dropped (ceilings)
+    # Returns nearer than proj_min_depth still mark obstacles when they lie between obstacle_height and
+    # ceiling_cut (a wall right in front of the start); they never make free cells.
+    proj_near_obstacles: bool = True
     observation_weight: float = Field(1.0, gt=0.0)  # log-odds weight of one observation
     logodds_clamp: float = Field(8.0, gt=0.0)
 
@@ -182,6 +195,14 @@ class PolicyConfig(_Section):
     min_uncertainty: float = Field(0.003, ge=0.0)
     stg_distance: float = Field(2.5, gt=0.0)
     success_radius: float = Field(0.2, gt=0.0)
+    # Progress monitor (policies/progress.py): no net motion of `progress_min_motion_m` and no observed
+    # area growth of `progress_min_area_m2` over `progress_window` steps (longer than a replanning period
+    # and a full turn in place), or `progress_max_bumps` blocked forward moves within it, is a stall: the
+    # short-term goal is given up and the agent replans at once. progress_window = 0 turns it off.
+    progress_window: int = Field(40, ge=0)
+    progress_min_motion_m: float = Field(0.5, ge=0.0)
+    progress_min_area_m2: float = Field(0.5, ge=0.0)
+    progress_max_bumps: int = Field(6, ge=1)
 
 
 class SlamConfig(_Section):
