@@ -1,7 +1,11 @@
 """The embedded simulator: scenes (procedural or imported floor plans), depth rendering, and the rest.
 
     catalog.py      scene names and splits -> scenes (procedural or floor-plan files)
-    procedural.py   the seeded generator (lattice.py, rooms.py, walls.py, furniture.py)
+    realistic.py    the default seeded generator, matched to real floors (realistic_layout.py,
+                    realistic_furniture.py, shapes.py)
+    procedural.py   the classic generator, `scene.style=classic` (lattice.py, rooms.py, walls.py,
+                    furniture.py)
+    scene_stats.py  the statistics real floors are compared by (`upen-scenes stats`)
     floorplans.py   ROS map / HouseExpo import
     scene.py        the Scene type (boxes -> render mesh and GT grid)
     geodesic.py     clearance, navigable cells, geodesic distances
@@ -13,12 +17,14 @@ from upen_pipeline.sim.catalog import SPLITS, load_scene, resolve_scenes
 from upen_pipeline.sim.floorplans import load_floorplan
 from upen_pipeline.sim.geodesic import navigable_mask
 from upen_pipeline.sim.procedural import generate_scene
+from upen_pipeline.sim.realistic import generate_realistic_scene
 from upen_pipeline.sim.scene import Scene
 
 __all__ = [
     "SPLITS",
     "DepthRenderer",
     "Scene",
+    "generate_realistic_scene",
     "generate_scene",
     "load_floorplan",
     "load_scene",

@@ -165,6 +165,7 @@ def _metadata(
 ) -> dict:
     """The layout in metres (see `generate_scene`), without seed and attempts."""
     return {
+        "style": "classic",
         "shape": layout.shape,
         "footprint": [rect_metres(b) for b in layout.blocks],
         "rooms": [
