@@ -37,3 +37,16 @@ def test_bench_bad_arguments_are_one_clear_error(tmp_path, capsys):
 def test_stats_median_and_p95():
     s = benchmark.stats(range(1, 101))
     assert s["median"] == 50.5 and s["p95"] == 95.05 and s["n"] == 100
+
+
+def test_large_floor_section_compares_with_the_episode(tmp_path):
+    from upen_pipeline.config import load_config
+
+    config = load_config("bench", ["eval.steps=3", "sensor.width=64", "sensor.height=64"])
+    results, _ = benchmark.run_benchmark(config, ("episode", "large"))
+    large, episode = results["large"], results["episode"]
+    assert 300.0 <= large["footprint_m2"] <= benchmark.LARGE_FOOTPRINT_M2[1]
+    assert large["steps"] == 3 and large["agent_step_ms"]["n"] == 3
+    # The global map is sized to the building (`mapping.global_shape=auto`): larger floor, larger map.
+    assert large["map_shape"][0] * large["map_shape"][1] > episode["map_shape"][0] * episode["map_shape"][1]
+    assert large["map_mib_vs_episode"] > 1.0 and large["step_vs_episode"] > 0.0

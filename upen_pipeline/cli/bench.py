@@ -45,7 +45,9 @@ def format_benchmark(results: dict, targets: list[dict]) -> str:
 
 
 def _is_ratio(key: str) -> bool:
-    return "_vs_" in key or key.startswith("steps_per") or "amortised" in key
+    """The plain numbers worth a table row: ratios, rates, map memory and floor size."""
+    return ("_vs_" in key or key.startswith("steps_per") or "amortised" in key or key.endswith("_mib")
+            or key.startswith("footprint"))
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -6,7 +6,8 @@
 Sections: `sim` (one depth frame; scene generation per scene), `mapping` (ensemble inference on one
 crop; one mapping update = projection + observed fusion + member fusion), `planning` (one replanning
 call on a map built by driving the fixed episode), `slam` (the noisy episode with slam poses: SLAM
-per step and the whole step), `episode` (per-stage times over the fixed episode, noise-free). Times
+per step and the whole step), `episode` (per-stage times over the fixed episode, noise-free), `large`
+(the same on the episode's scene drawn at ~400 m^2: step time and map memory against `episode`). Times
 are wall ms: median and p95 over repeats; ratios are against a baseline measured in the same process
 (the machine may be shared: compare ratios, not absolute numbers). Without the trained weights file
 the ensemble is an untrained one of the same architecture, which costs the same to run.
@@ -30,7 +31,8 @@ from upen_pipeline.sim.env import UpenEnv
 from upen_pipeline.sim.episodes import generate_scene_episodes
 from upen_pipeline.sim.geodesic import SceneGeometry
 
-SECTIONS = ("sim", "mapping", "planning", "slam", "episode")
+SECTIONS = ("sim", "mapping", "planning", "slam", "episode", "large")
+LARGE_FOOTPRINT_M2 = (360.0, 400.0)  # the `large` section's floor: the largest the generator draws
 
 # Targets (ms): (section, measurement key, statistic compared, target).
 OBJECTIVE_PLANNER = "RRTstar"  # the optimising planner the objective's cost is measured with
@@ -46,6 +48,7 @@ TARGETS = (
     ("SLAM per step", "slam", "slam_ms", "median", 15.0),
     ("UPEN explore step, noise-free", "episode", "agent_step_ms", "mean", 40.0),
     ("UPEN explore step, with slam", "slam", "agent_step_ms", "mean", 60.0),
+    ("UPEN explore step, ~400 m^2 floor", "large", "agent_step_ms", "mean", 60.0),
 )
 
 
@@ -300,6 +303,27 @@ def bench_episode(config: Config, ensemble, steps: int) -> dict:
     return out
 
 
+def large_floor_config(config: Config) -> Config:
+    """The benchmark episode's scene drawn as large as the realistic generator goes (~400 m^2)."""
+    config = config.model_copy(deep=True)
+    config.scene.style = "realistic"
+    config.scene.footprint_m2 = LARGE_FOOTPRINT_M2
+    config.scene.footprint_median_m2 = LARGE_FOOTPRINT_M2[1]
+    return config
+
+
+def bench_large(config: Config, ensemble, steps: int, baseline: dict | None) -> dict:
+    """UPEN on a ~400 m^2 floor: step time and map memory, against the `episode` section's floor."""
+    config = large_floor_config(config)
+    scene = load_scene(resolve_scenes(config.eval.scenes, count=1)[0], config.scene)
+    agent, timing, _ = drive(config, ensemble, steps)
+    out = {"footprint_m2": scene.metadata.get("footprint_m2"), **episode_report(agent, timing)}
+    if baseline is not None:
+        out["step_vs_episode"] = _ratio(out["agent_step_ms"], baseline["agent_step_ms"], "mean")
+        out["map_mib_vs_episode"] = out["map_mib"] / max(baseline["map_mib"], 1e-9)
+    return out
+
+
 # ----------------------------------------------------------------------------------------------
 # Output
 # ----------------------------------------------------------------------------------------------
@@ -335,8 +359,9 @@ def run_benchmark(config: Config, sections: Sequence[str] = SECTIONS, repeats: i
         "planning": lambda: bench_planning(config, ensemble, max(5, repeats // 5), warm_steps),
         "slam": lambda: bench_slam(config, ensemble, steps),
         "episode": lambda: bench_episode(config, ensemble, steps),
+        "large": lambda: bench_large(config, ensemble, steps, results.get("episode")),
     }
-    results: dict = {}
+    results: dict = {}  # filled in order: `large` compares itself with `episode` when both run
     for section in sections:
         print(f"bench: {section} ...", file=sys.stderr)
         results[section] = measure[section]()
