@@ -60,6 +60,23 @@ def map_snapshot(agent: Agent, truth: GroundTruth, reference: np.ndarray) -> dic
     return out
 
 
+STALL_GROWTH_M2 = 0.5  # coverage growth below this over a run of steps: the run is a stall
+
+
+def longest_stall(covered_m2, min_growth_m2: float = STALL_GROWTH_M2) -> int:
+    """The most consecutive steps over which the covered area grew by less than `min_growth_m2`.
+
+    `covered_m2`: the area covered before the first step (0) and after each step. A map rebuilt at
+    corrected poses can cover a little less than before; the running maximum keeps the series monotone.
+    """
+    area = np.maximum.accumulate(np.asarray(covered_m2, dtype=float))
+    if len(area) < 2:
+        return 0
+    # For each step t, the earliest s whose area is within the growth of area[t]: steps s+1..t stall.
+    first = np.searchsorted(area, area - min_growth_m2, side="right")
+    return int(np.max(np.arange(len(area)) - first))
+
+
 class MapRecord:
     """Map metrics of one episode: at every snapshot step (and the last step) and, for the curves,
     every `eval.curve_every` steps."""
@@ -100,11 +117,12 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
     agent.reset(map_shape=env.map_shape)  # `mapping.global_shape=auto`: a map sized to this building
     start = env.ground_truth().start_pose
     record = MapRecord(config, steps, reachable_free(env.ground_truth()))
-    true_rel, stopped = [np.zeros(3)], False
+    true_rel, stopped, covered = [np.zeros(3)], False, [0.0]
     for t in range(1, steps + 1):
         action = agent.act(obs, gt_pose=true_rel[-1])
         obs, _, terminated, truncated, _ = env.step(action)
         true_rel.append(between(start, env.true_pose()))
+        covered.append(metrics.coverage(agent.mapper.observed.observed, agent.spec.cell_area))
         if on_step is not None:
             on_step(t, agent, env)
         record.after_step(t, agent, env)
@@ -114,6 +132,7 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
     truth = env.ground_truth()
     final = record.close(agent, truth)
     result = _episode_result(config, task, episode, agent, truth, np.array(true_rel), record)
+    result["longest_stall_steps"] = longest_stall(covered)
     result["wall_time_s"] = time.perf_counter() - started
     result["ms_per_step"] = 1e3 * result["wall_time_s"] / max(truth.steps, 1)
     result.update({f"final_{k}": v for k, v in final.items()})
@@ -135,7 +154,8 @@ def _episode_result(config: Config, task: str, episode: Episode, agent: Agent, t
         "planner": config.planner.name,
         "slam_mode": config.slam.mode,
         "steps": truth.steps,
-        "collisions": truth.collisions,
+        "collisions": truth.collisions,  # forward moves the scene cut short
+        "collisions_per_100_steps": 100.0 * truth.collisions / max(truth.steps, 1),
         "path_length": truth.path_length,
         "ate": metrics.ate(estimated, true),  # the poses the agent acted and mapped with, online
         # As a SLAM evaluation reports it: the final estimate of the whole trajectory.

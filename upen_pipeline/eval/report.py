@@ -313,6 +313,12 @@ POINTNAV_METRICS = (
     Metric("ATE (m)", "ate", estimated_pose_only=True),
 )
 
+# How the agent drove, for either task: blocked forward moves, and its longest spell without new coverage.
+BEHAVIOUR_METRICS = (
+    Metric("Coll/100 steps", "collisions_per_100_steps"),
+    Metric("Longest stall (steps)", "longest_stall_steps"),
+)
+
 
 def _explore(runs: Sequence[Run]) -> list[Run]:
     return [r for r in runs if r.task == "explore"]
@@ -383,6 +389,7 @@ def comparison_tables(runs: Sequence[Run]) -> list[Table]:
             metrics += [(m.label, m, None) for m in POINTNAV_METRICS[:2]]
             metrics.append(("SoftSPL (%)", Metric("SoftSPL (%)", "soft_spl", 100.0), None))
         metrics += [("ATE (m)", Metric("ATE (m)", "ate"), None),
+                    *[(m.label, m, None) for m in BEHAVIOUR_METRICS],
                     ("ms/step", Metric("ms/step", "ms_per_step"), None)]
         columns = ["Method", "Planner", "Setting", "Set", "Episodes"] + [name for name, _, _ in metrics]
         table = Table(f"compare-{task}", f"Runs compared: {task}", columns)

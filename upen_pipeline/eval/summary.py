@@ -14,8 +14,9 @@ import numpy as np
 from scipy import stats
 
 EXPLORE_COLUMNS = ("final_coverage_m2", "final_coverage_percent", "final_map_accuracy_m2", "final_iou_mean",
-                   "ate", "ms_per_step")
-POINTNAV_COLUMNS = ("success", "spl", "soft_spl", "distance_to_goal", "ate", "ms_per_step")
+                   "ate", "collisions_per_100_steps", "longest_stall_steps", "ms_per_step")
+POINTNAV_COLUMNS = ("success", "spl", "soft_spl", "distance_to_goal", "ate", "collisions_per_100_steps",
+                    "longest_stall_steps", "ms_per_step")
 MIN_EPISODES_FOR_CI = 3  # with 2 episodes a t-interval is wider than any metric's range: show n instead
 
 # The range of each metric, by name: exact names first, then suffixes, then substrings. Summary keys
@@ -26,7 +27,9 @@ _NON_NEGATIVE = (0.0, math.inf)
 RANGE_BY_NAME = {"success": _UNIT, "spl": _UNIT, "soft_spl": _UNIT, "called_stop": _UNIT,
                  "variance_error_spearman": (-1.0, 1.0), "ate": _NON_NEGATIVE, "ate_final": _NON_NEGATIVE,
                  "collisions": _NON_NEGATIVE, "steps": _NON_NEGATIVE, "plans": _NON_NEGATIVE,
-                 "plan_failures": _NON_NEGATIVE, "reanchors": _NON_NEGATIVE}
+                 "plan_failures": _NON_NEGATIVE, "reanchors": _NON_NEGATIVE,
+                 "collisions_per_100_steps": _NON_NEGATIVE, "longest_stall_steps": _NON_NEGATIVE,
+                 "stalls_detected": _NON_NEGATIVE}
 RANGE_BY_SUFFIX = (("_percent", _PERCENT), ("_share", _UNIT), ("_fraction", _UNIT), ("_unobserved", _UNIT),
                    ("_m2", _NON_NEGATIVE), ("_s", _NON_NEGATIVE), ("_per_step", _NON_NEGATIVE),
                    ("_error_deg", (0.0, 180.0)), ("_distance", _NON_NEGATIVE), ("_to_goal", _NON_NEGATIVE),

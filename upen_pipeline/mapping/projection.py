@@ -15,6 +15,12 @@ blocked, while floor points under a table edge only prove the floor is visible t
 five procedural scenes (8 viewpoints x 18 headings each, direct binning): k = 4 raised map accuracy
 from 98.1 to 98.7 % and mean IoU from 91.4 to 94.2 % (k = 1 loses most under tables).
 
+Depth below `proj_min_depth` (0.5 m, the authors' cut) gives no free evidence: floor points that near
+(a lower or tilted camera sees them; this one sees the floor from 1.25 m on) and returns of the robot's
+own body or of sensor noise must not carve free cells. Near returns between `obstacle_height` and
+`ceiling_cut` still mark obstacles (`proj_near_obstacles`): a start facing a wall 0.3 m away must
+have that wall in its map, or every planner drives into it.
+
 Obstacle hits are binned `surface_push` (1 mm) further along their horizontal ray direction: a hit
 lies on the obstacle's surface, and when that face lies exactly on a cell edge (box scenes snapped
 to 5 cm, a map grid aligned with them) the tie must go to the obstacle's cell, not the free cell in
@@ -104,8 +110,9 @@ class DepthProjector:
         self._ray_left = np.broadcast_to(-u[None, :], (sensor.height, sensor.width)).reshape(-1).copy()
         self._ray_down = np.broadcast_to(v[:, None], (sensor.height, sensor.width)).reshape(-1).copy()
 
-    def valid_depth(self, depth) -> np.ndarray:
-        """Depth (H, W) float32, 0 wherever outside [proj_min_depth, proj_max_depth] (NaN, inf, <= 0 too)."""
+    def valid_depth(self, depth, min_depth: float | None = None) -> np.ndarray:
+        """Depth (H, W) float32, 0 wherever outside [min_depth, proj_max_depth] (NaN, inf, <= 0 too);
+        `min_depth` defaults to `proj_min_depth`."""
         depth = np.asarray(depth)
         expected = (self.sensor.height, self.sensor.width)
         if depth.shape != expected:
@@ -117,14 +124,14 @@ class DepthProjector:
             keep = (
                 np.isfinite(d)
                 & (d > 0)
-                & (d >= self.mapping.proj_min_depth)
+                & (d >= (self.mapping.proj_min_depth if min_depth is None else min_depth))
                 & (d <= self.mapping.proj_max_depth)
             )
         return np.where(keep, d, np.float32(0.0))
 
-    def points(self, depth) -> np.ndarray:
-        """Robot-frame (M, 3) points of the valid pixels (depth within the projection range)."""
-        d = self.valid_depth(depth)
+    def points(self, depth, min_depth: float | None = None) -> np.ndarray:
+        """Robot-frame (M, 3) points of the valid pixels (depth within [min_depth, proj_max_depth])."""
+        d = self.valid_depth(depth, min_depth)
         if self.backend == "open3d":
             cloud = o3d.geometry.PointCloud.create_from_depth_image(
                 o3d.geometry.Image(d),
@@ -171,15 +178,20 @@ class DepthProjector:
         return self._bin(row, col, is_occ, inside, slice(r0, r1), slice(c0, c1))
 
     def _binning_points(self, depth):
-        """Robot-frame x, y (obstacle hits pushed by `surface_push`), occupied flag, below-ceiling flag."""
-        pts = self.points(depth)
+        """Robot-frame x, y (obstacle hits pushed by `surface_push`), occupied flag, usable flag (below
+        the ceiling cut; nearer than `proj_min_depth` only as an obstacle)."""
+        m = self.mapping
+        pts = self.points(depth, 0.0 if m.proj_near_obstacles else None)
         x, y, height = pts[:, 0], pts[:, 1], pts[:, 2]
-        is_occ = height > self.mapping.obstacle_height
+        is_occ = height > m.obstacle_height
+        usable = height < m.ceiling_cut
+        if m.proj_near_obstacles:
+            usable &= is_occ | (x >= m.proj_min_depth)  # a level camera: robot-frame x is the z-depth
         if self.surface_push > 0:
             # The camera is above the robot origin, so a hit's horizontal ray direction is its (x, y).
             scale = 1.0 + (self.surface_push * is_occ) / np.maximum(np.hypot(x, y), 1e-9)
             x, y = x * scale, y * scale
-        return x, y, is_occ, height < self.mapping.ceiling_cut
+        return x, y, is_occ, usable
 
     def _bin(self, row, col, is_occ, usable, rows: slice, cols: slice) -> Projection:
         """Count occupied / free points per cell of the window [rows, cols]; counts -> distributions."""

@@ -22,8 +22,11 @@ Window = tuple[slice, slice]
 
 
 class MapView:
-    def __init__(self, mapper: Mapper, window: Window):
-        self.mapper, self.window = mapper, window
+    """`bumps`: optional (H, W) bool over the whole map, cells where the robot's forward moves were
+    blocked (the controller's); they block like observed obstacles in every layer a planner reads."""
+
+    def __init__(self, mapper: Mapper, window: Window, bumps: np.ndarray | None = None):
+        self.mapper, self.window, self.bumps = mapper, window, bumps
 
     @cached_property
     def spec(self) -> GridSpec:
@@ -36,8 +39,12 @@ class MapView:
 
     @cached_property
     def occupied(self) -> np.ndarray:
-        """(h, w) bool: cells the observations mark occupied (what the controller avoids)."""
-        return self.mapper.occupied[self.window]
+        """(h, w) bool: cells the observations mark occupied and cells the robot bumped into (what the
+        controller avoids): blocked for every planner, whatever the prediction says."""
+        occupied = self.mapper.occupied[self.window]
+        if self.bumps is None:
+            return occupied
+        return occupied | self.bumps[self.window]
 
     @cached_property
     def unobserved(self) -> np.ndarray:
@@ -76,10 +83,18 @@ class MapView:
         return predicted & (self.mean.argmax(axis=0) == UNKNOWN)
 
     def blocked(self, occupancy: np.ndarray) -> np.ndarray:
-        """P(occupied) for planning validity: 1 where the observations say occupied, as the controller
-        sees it, so that a prediction never opens a way the robot will then find blocked; and 1 where
-        the prediction says outside the building (void is not traversable)."""
+        """P(occupied) for planning validity: 1 where the observations say occupied or the robot bumped,
+        as the controller sees it, so that a prediction never opens a way the robot will then find
+        blocked; and 1 where the prediction says outside the building (void is not traversable)."""
         return np.where(self.occupied | self.void, np.float32(1.0), occupancy)
+
+    def known_blocked(self, occupancy: np.ndarray,
+                      unknown: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+        """`occupancy` and the `unknown` mask a planner reads, with the observed obstacles and bumps
+        made blocking in both: 1 in the occupancy, and never "unknown" (which planners may treat as free:
+        a bump is knowledge, even where no depth return fell)."""
+        hard = self.occupied
+        return np.where(hard, np.float32(1.0), occupancy), None if unknown is None else unknown & ~hard
 
     def informative_variance(self) -> np.ndarray:
         """The variance where exploring can inform: none outside the building (predicted void)."""
@@ -103,4 +118,4 @@ class MapView:
 
     def around_observed(self, pose, margin: int = 12) -> MapView:
         """A view of the observed part of the map (plus `margin` cells) and the agent."""
-        return MapView(self.mapper, self.mapper.observed_window(pose, margin))
+        return MapView(self.mapper, self.mapper.observed_window(pose, margin), self.bumps)

@@ -57,11 +57,13 @@ class Controller:
         self.last_action: Action | None = None
         self.last_pose: np.ndarray | None = None
         self.consecutive_bumps = 0
+        self.last_blocked = False  # whether the last forward move was blocked (the progress monitor reads it)
         self._escape: list[Action] = []
 
     def reset(self) -> None:
         self._bumps, self.steps, self.escapes = [], 0, 0
         self.last_action, self.last_pose, self.consecutive_bumps, self._escape = None, None, 0, []
+        self.last_blocked = False
 
     def notice_motion(self, pose: np.ndarray) -> bool:
         """Called each step with the new pose estimate.
@@ -79,6 +81,7 @@ class Controller:
                     [np.cos(self.last_pose[2]), np.sin(self.last_pose[2])]
                 )
                 self._mark_bump(ahead)
+        self.last_blocked = blocked
         self.consecutive_bumps = self.consecutive_bumps + 1 if blocked else 0
         if self.consecutive_bumps >= 3:
             # Wedged: turn away by ~90 degrees before trusting the field again.

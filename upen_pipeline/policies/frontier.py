@@ -1,8 +1,11 @@
 """Frontier-based exploration (Yamauchi 1997) on the agent's own observed map, never the GT.
 
 Frontiers are free cells next to unknown cells, grouped 8-connected. The goal is the frontier
-reachable by the shortest geodesic over the traversable map; frontiers the controller could not
-reach are blacklisted so the agent does not keep returning to them.
+reachable by the shortest geodesic over the traversable map (observed obstacles and the robot's
+bumps block it); frontiers the controller could not reach are blacklisted so the agent does not keep
+returning to them. The search never ends while a reachable frontier of the observed map remains:
+the fused map's frontiers first (`on_belief`), then the observed map's, and when only blacklisted
+ones are left the blacklist is forgotten, every time that happens.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from upen_pipeline.geometry import GridSpec
 from upen_pipeline.map_classes import FREE, OCCUPIED, UNKNOWN
 from upen_pipeline.policies.plan import Plan
 from upen_pipeline.policies.policy import Policy
+from upen_pipeline.policies.progress import UnreachablePlaces
 from upen_pipeline.policies.traversable import free_space, geodesic_distance
 
 
@@ -53,13 +57,13 @@ class FrontierPolicy(Policy):
         self.reset()
 
     def reset(self) -> None:
-        self.blacklist, self.forgotten = [], 0
+        self.blacklist, self.forgotten = UnreachablePlaces(self.config.blacklist_radius), 0
 
     def stats(self) -> dict:
         return {"frontier_blacklist_resets": self.forgotten}
 
     def mark_unreachable(self, xy: np.ndarray) -> None:
-        self.blacklist.append(np.asarray(xy, dtype=float))
+        self.blacklist.add(xy)
 
     def plan(self, view, pose, goal, seed) -> Plan | None:
         """Nearest reachable frontier of the known part of the map.
@@ -67,18 +71,24 @@ class FrontierPolicy(Policy):
         When every frontier left is blacklisted, the blacklist is forgotten and the search runs again:
         the map has changed since those goals failed, and stopping while a frontier remains is a stall.
         """
+        plan = self._search(view, pose)
+        if plan is None and self.blacklist:
+            self.blacklist.clear()
+            self.forgotten += 1
+            plan = self._search(view, pose)
+        return plan
+
+    def _search(self, view, pose) -> Plan | None:
+        """The fused map's nearest frontier (`on_belief`), else the observed map's: a prediction that
+        fills the unseen rest of a room leaves no frontier on the fused map, yet seeing it is coverage."""
         if self.on_belief and view.predicts:
             # Predicted void (outside the building) is no frontier: nothing there to explore.
             classes = np.where(view.void, np.uint8(OCCUPIED), view.belief_classes())
-            arrays = (classes, view.occupied, pose, view.spec)
-        else:
-            known = view.around_observed(pose)
-            arrays = (known.observed_classes(), known.occupied, pose, known.spec)
-        plan = self.nearest(*arrays)
-        if plan is None and self.blacklist:
-            self.blacklist, self.forgotten = [], self.forgotten + 1
-            plan = self.nearest(*arrays)
-        return plan
+            plan = self.nearest(classes, view.occupied, pose, view.spec)
+            if plan is not None:
+                return plan
+        known = view.around_observed(pose)
+        return self.nearest(known.observed_classes(), known.occupied, pose, known.spec)
 
     def nearest(self, classes: np.ndarray, occupied: np.ndarray, pose: np.ndarray,
                 spec: GridSpec) -> Plan | None:
@@ -104,9 +114,7 @@ class FrontierPolicy(Policy):
             d = distance[cells[:, 0], cells[:, 1]]
             keep = np.isfinite(d)
             if self.blacklist and keep.any():
-                xy = spec.cell_to_world(cells)
-                for b in self.blacklist:
-                    keep &= np.hypot(*(xy - b).T) >= self.config.blacklist_radius
+                keep &= self.blacklist.allows(spec.cell_to_world(cells))
             if not keep.any():
                 continue
             d = np.where(keep, d, np.inf)

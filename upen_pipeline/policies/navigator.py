@@ -4,7 +4,11 @@ Every step the navigator replans when it has no plan, when the replanning period
 when the agent has reached its short-term goal; then the controller steers towards the goal. The
 controller only reports; when it is stuck (STOP before the goal), the navigator decides: look around
 if it has just planned, else give up the goal, replan, and try the chain's escape policy if the
-controller cannot reach the new goal either.
+controller cannot reach the new goal either. A progress monitor watches for the stalls the controller
+does not report (oscillating between goals, pushing against what the map misses): then the
+short-term goal is marked unreachable for the policy (never the final point goal) and the navigator
+replans at once. Every plan reads the maps with the controller's bumps blocking, like observed
+obstacles, whatever the prediction says.
 """
 
 from __future__ import annotations
@@ -17,9 +21,11 @@ import numpy as np
 from upen_pipeline.actions import Action
 from upen_pipeline.config import Config
 from upen_pipeline.mapping.mapper import Mapper
+from upen_pipeline.mapping.view import MapView, Window
 from upen_pipeline.policies.controller import Controller, ControllerConfig
 from upen_pipeline.policies.plan import Plan
 from upen_pipeline.policies.policy import Policy
+from upen_pipeline.policies.progress import UNREACHABLE_RADIUS_M, ProgressConfig, ProgressMonitor
 
 REACHED_M = 0.25  # a short-term goal this close is reached: plan the next one
 GIVE_UP_M = 0.3  # a goal its policy gives up on arrival (a frontier) is given up this close
@@ -32,11 +38,13 @@ class Navigator:
         p = config.policy
         self.replan_every = p.replan_every_explore if task == "explore" else p.replan_every_pointnav
         self.controller = Controller(spec, ControllerConfig.for_robot(config.robot))
+        self.monitor = ProgressMonitor(ProgressConfig.from_policy(p))
         self.reset()
 
     def reset(self, goal=None) -> None:
         self.policy.reset()
         self.controller.reset()
+        self.monitor.reset()
         self.goal = None if goal is None else np.asarray(goal, dtype=float)
         self.plan: Plan | None = None
         self.since_plan, self.plans_made, self.plan_failures = 0, 0, 0
@@ -45,14 +53,18 @@ class Navigator:
 
     def act(self, mapper: Mapper, pose: np.ndarray, timer) -> Action:
         t = time.perf_counter()
-        if (self.plan is not None and self.plan.give_up is not None
-                and self._near(self.plan.stg, pose, GIVE_UP_M)):
-            self.plan.give_up()
-            self.plan = None
-        if (self.plan is None or self.since_plan >= self.replan_every
-                or self._near(self.plan.stg, pose, REACHED_M)):
-            self._replan(mapper, pose)
+        if self._stalled(mapper, pose):
+            self._recover(mapper, pose)
             t = timer.add("planning", t)
+        else:
+            if (self.plan is not None and self.plan.give_up is not None
+                    and self._near(self.plan.stg, pose, GIVE_UP_M)):
+                self.plan.give_up()
+                self.plan = None
+            if (self.plan is None or self.since_plan >= self.replan_every
+                    or self._near(self.plan.stg, pose, REACHED_M)):
+                self._replan(mapper, pose)
+                t = timer.add("planning", t)
         action = self._control(mapper, pose)
         timer.add("control", t)
         self.since_plan += 1
@@ -60,7 +72,8 @@ class Navigator:
 
     def stats(self) -> dict:
         """What decided this episode's plans: replans per mode, and the policies' own counters."""
-        return {"plan_modes": dict(sorted(self.plan_modes.items())), **self.policy.stats()}
+        return {"plan_modes": dict(sorted(self.plan_modes.items())), "stalls_detected": self.monitor.stalls,
+                **self.policy.stats()}
 
     @staticmethod
     def _near(xy, pose, distance: float) -> bool:
@@ -69,11 +82,27 @@ class Navigator:
     def _seed(self) -> int:
         return int(self.config.seed * 100_003 + self.plans_made)
 
-    def _replan(self, mapper: Mapper, pose) -> None:
+    def _stalled(self, mapper: Mapper, pose) -> bool:
+        """This step completes a window without progress (see `ProgressMonitor`)."""
+        covered = np.count_nonzero(mapper.observed.observed) * mapper.spec.cell_area
+        return self.monitor.update(pose[:2], covered, self.controller.last_blocked)
+
+    def _recover(self, mapper: Mapper, pose) -> None:
+        """A stall: the short-term goal is unreachable in practice. The policy is told (so that it does
+        not choose it again) unless it is the final goal, which is never dropped; the replan that
+        follows reads the maps as they are now, with what blocked the robot blocking."""
+        if self.plan is not None and (self.goal is None
+                                      or np.hypot(*(self.plan.stg - self.goal)) >= UNREACHABLE_RADIUS_M):
+            self.policy.mark_unreachable(self.plan.stg)
+        self._replan(mapper, pose, trigger="progress")
+
+    def _replan(self, mapper: Mapper, pose, trigger: str = "") -> None:
+        """Plan now; `trigger` (e.g. "progress") prefixes the mode recorded when not the usual schedule."""
         self.plans_made += 1
         self.plan = self.plan_with(self.policy, mapper, pose)
         self.since_plan = 0
-        self.plan_modes[self.plan.reason if self.plan is not None else "no plan"] += 1
+        reason = self.plan.reason if self.plan is not None else "no plan"
+        self.plan_modes[f"{trigger}: {reason}" if trigger else reason] += 1
         if self.plan is None or getattr(self.plan.source, "last_resort", False):
             self.plan_failures += 1  # no planner found a path (a straight line to the goal is no plan)
 
@@ -81,10 +110,14 @@ class Navigator:
         """One planning call of `policy` on the planning window around the agent (and the goal)."""
         t = time.perf_counter()
         try:
-            view = mapper.view(mapper.planning_window(pose, self.goal))
+            view = self._view(mapper, mapper.planning_window(pose, self.goal))
             return policy.plan(view, pose, self.goal, self._seed())
         finally:
             self.plan_ms.append((time.perf_counter() - t) * 1e3)
+
+    def _view(self, mapper: Mapper, window: Window) -> MapView:
+        """The maps a policy plans on: the controller's bumps block there as they do for the controller."""
+        return MapView(mapper, window, bumps=self.controller.bumps)
 
     def _control(self, mapper: Mapper, pose) -> Action:
         goal_distance = np.hypot(*(self.goal - pose[:2])) if self.goal is not None else np.inf
@@ -117,7 +150,7 @@ class Navigator:
         if out.action == Action.STOP and escape is not None and self.plan.source is not escape:
             # The controller cannot reach what the planner chose (the belief can call a cell free
             # that the observations the controller follows call occupied): try the escape policy.
-            plan = escape.plan(mapper.view(bounds), pose, self.goal, self._seed())
+            plan = escape.plan(self._view(mapper, bounds), pose, self.goal, self._seed())
             if plan is not None:
                 plan.source = escape
                 self.plan = plan

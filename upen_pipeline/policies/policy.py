@@ -2,7 +2,8 @@
 
 A policy plans on a `MapView` of the agent's maps: `plan(view, pose, goal, seed) -> Plan | None`
 (None: nothing worth going to, let the next policy of the chain try). `seed` makes every OMPL solve
-reproducible; `goal` is the point goal in the map frame (None when exploring).
+reproducible; `goal` is the point goal in the map frame (None when exploring). `mark_unreachable(xy)`
+tells a policy that the agent got stuck going to `xy` (the navigator's progress monitor).
 """
 
 from __future__ import annotations
@@ -27,6 +28,10 @@ class Policy:
 
     def reset(self) -> None:
         """Forget what the last episode taught (blacklists, counters)."""
+
+    def mark_unreachable(self, xy: np.ndarray) -> None:
+        """The agent could not get to `xy` (map frame): a policy that chooses goals should not choose
+        one near it again (this episode). Policies without a memory of goals ignore it."""
 
     def stats(self) -> dict:
         """Counters worth reporting per episode (e.g. how often a term of the objective decided)."""
@@ -57,6 +62,10 @@ class Chain(Policy):
     def reset(self) -> None:
         for policy in self._members():
             policy.reset()
+
+    def mark_unreachable(self, xy) -> None:
+        for policy in self._members():  # whichever member plans next must avoid it too
+            policy.mark_unreachable(xy)
 
     def stats(self) -> dict:
         out: dict = {}

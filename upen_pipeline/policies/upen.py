@@ -36,6 +36,7 @@ from planners import (
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.policies.plan import Plan
 from upen_pipeline.policies.policy import Policy
+from upen_pipeline.policies.progress import UnreachablePlaces
 
 
 @dataclass
@@ -93,8 +94,11 @@ def resolve_objective(setting: str, planner: str) -> str:
 
 
 def grid_space(view, occupancy, unknown, robot_radius: float, occupied_threshold: float) -> GridPlanningSpace:
-    """The OMPL space over the view's window: occupancy above the threshold is invalid, unknown is free."""
+    """The OMPL space over the view's window: occupancy above the threshold is invalid, unknown is free;
+    observed obstacles and bumps are invalid whatever `occupancy` and `unknown` say (every planner's
+    space is made here)."""
     spec = view.spec
+    occupancy, unknown = view.known_blocked(occupancy, unknown)
     return GridPlanningSpace(occupancy, spec.origin_xy, spec.resolution, robot_radius,
                              occupied_threshold=occupied_threshold, unknown=unknown, unknown_is_free=True)
 
@@ -145,6 +149,21 @@ def uncertainty_peaks(variance: np.ndarray, spec: GridSpec, pose, k: int, floor:
 class _UpenPolicy(Policy):
     def __init__(self, params: UpenParams, robot_radius: float, occupied_threshold: float = 0.5):
         self.params, self.robot_radius, self.occupied_threshold = params, robot_radius, occupied_threshold
+        self.unreachable = UnreachablePlaces()
+
+    def reset(self) -> None:
+        self.unreachable.clear()
+
+    def mark_unreachable(self, xy) -> None:
+        """Candidates whose short-term goal lies near `xy` are left out from now on (this episode)."""
+        self.unreachable.add(xy)
+
+    def _reachable(self, paths: list[np.ndarray], stgs: list[np.ndarray]) -> list[np.ndarray]:
+        """The candidates whose short-term goal is not near a place the agent got stuck at."""
+        if not self.unreachable or not paths:
+            return paths
+        keep = self.unreachable.allows(np.array(stgs))
+        return [path for path, ok in zip(paths, keep, strict=True) if ok]
 
     def _space(self, view, occupancy, unknown) -> GridPlanningSpace:
         return grid_space(view, occupancy, unknown, self.robot_radius, self.occupied_threshold)
@@ -203,6 +222,7 @@ class UpenExplore(_UpenPolicy):
                                           seed=seed, planner=p.planner, max_iterations=p.max_iterations,
                                           time_limit=p.time_limit, params=p.planner_params,
                                           objective_factory=objective, deadline=deadline)
+        branches = self._reachable(branches, [b[-1] for b in branches])
         scores = self._scores(variance, branches, spec, seed)
         if branches and max(scores) > p.min_uncertainty:
             best = int(np.argmax(scores))
@@ -234,6 +254,7 @@ class UpenExplore(_UpenPolicy):
                                   deadline=share_of_deadline(deadline, len(goals) - i))
             if found:
                 paths.append(found[0].path)
+        paths = self._reachable(paths, [point_at_distance(q, p.stg_distance) for q in paths])
         if not paths:
             return None
         scores = self._scores(variance, paths, spec, seed)
@@ -264,6 +285,7 @@ class UpenPointNav(_UpenPolicy):
                            deadline=deadline)
 
     def reset(self) -> None:
+        super().reset()
         self.replans, self.sigma_decisive = 0, 0
 
     def stats(self) -> dict:
@@ -279,6 +301,8 @@ class UpenPointNav(_UpenPolicy):
                               goal_bias=p.goal_bias, objective_factory=objective_factory,
                               params=p.planner_params, deadline=deadline)
         paths = [c.path for c in paths]
+        # The goal is never dropped: when every candidate leads to where the agent got stuck, all stay.
+        paths = self._reachable(paths, [point_at_distance(q, p.stg_distance) for q in paths]) or paths
         if not paths:
             return None
         scores, parts = ucb_scores(members, paths, spec, p)

@@ -1,0 +1,267 @@
+"""The progress monitor, unreachable goals, bumps that block every planner, and FBE that never idles.
+
+Maps are hand-built: known free squares written into the agent's observed map through its fusion,
+with unknown around them (frontiers) or the ensemble's maps filled with a hand-made prediction.
+"""
+
+import numpy as np
+import pytest
+
+from planners import GridPlanningSpace, point_at_distance
+from upen_pipeline.actions import Action
+from upen_pipeline.agent import StepTimer
+from upen_pipeline.config import Config
+from upen_pipeline.eval.episode import longest_stall
+from upen_pipeline.geometry import GridSpec
+from upen_pipeline.map_classes import FREE, OCCUPIED
+from upen_pipeline.mapping.mapper import Mapper
+from upen_pipeline.mapping.view import MapView
+from upen_pipeline.policies.frontier import FrontierPolicy
+from upen_pipeline.policies.navigator import Navigator
+from upen_pipeline.policies.progress import ProgressConfig, ProgressMonitor, UnreachablePlaces
+from upen_pipeline.policies.registry import make_policy
+from upen_pipeline.policies.upen import UpenExplore, UpenParams, UpenPointNav, grid_space
+
+SMALL = ProgressConfig(window=10, min_motion_m=0.5, min_area_m2=0.5, max_bumps=3)
+
+
+def feed(monitor, positions, areas, bumps=None) -> list[int]:
+    """The steps (1-based) at which the monitor reports a stall."""
+    bumps = bumps if bumps is not None else [False] * len(positions)
+    return [t + 1 for t, (p, a, b) in enumerate(zip(positions, areas, bumps, strict=True))
+            if monitor.update(p, a, b)]
+
+
+# -- the monitor ---------------------------------------------------------------------------------
+def test_oscillating_in_known_space_is_a_stall_once_per_window():
+    monitor = ProgressMonitor(SMALL)
+    positions = [(0.25 * (t % 2), 0.0) for t in range(30)]  # back and forth, one step each way
+    assert feed(monitor, positions, [10.0] * 30) == [11, 22]  # a full window, then a fresh one
+    assert monitor.stalls == 2
+    monitor.reset()
+    assert monitor.stalls == 0
+
+
+def test_moving_on_or_seeing_more_is_progress():
+    straight = [(0.25 * t, 0.0) for t in range(40)]
+    assert feed(ProgressMonitor(SMALL), straight, [5.0] * 40) == []  # driving through known rooms
+    in_place = [(0.0, 0.0)] * 40
+    assert feed(ProgressMonitor(SMALL), in_place, [0.1 * t for t in range(40)]) == []  # a look-around
+    # Turning in place while nothing new comes into view is a stall.
+    assert feed(ProgressMonitor(SMALL), in_place, [0.01 * t for t in range(40)]) == [11, 22, 33]
+
+
+def test_repeated_bumps_are_a_stall_before_the_window_is_full():
+    monitor = ProgressMonitor(SMALL)
+    positions = [(0.25 * t, 0.0) for t in range(6)]
+    bumps = [False, True, False, True, True, False]  # the third bump within the window
+    assert feed(monitor, positions, [float(t) for t in range(6)], bumps) == [5]
+
+
+def test_window_zero_turns_the_monitor_off_and_bad_settings_are_refused():
+    off = ProgressMonitor(ProgressConfig(0, 0.5, 0.5, 3))
+    assert feed(off, [(0.0, 0.0)] * 50, [0.0] * 50, [True] * 50) == []
+    with pytest.raises(ValueError, match="progress monitor"):
+        ProgressMonitor(ProgressConfig(-1, 0.5, 0.5, 3))
+    assert ProgressConfig.from_policy(Config().policy) == ProgressConfig(40, 0.5, 0.5, 6)
+
+
+def test_unreachable_places_allow_only_points_farther_than_the_radius():
+    places = UnreachablePlaces(0.5)
+    assert places.allows(np.array([[0.0, 0.0]])).all()
+    places.add([1.0, 1.0])
+    assert places.allows(np.array([[1.0, 1.6], [1.0, 1.4], [0.0, 0.0]])).tolist() == [True, False, True]
+    places.clear()
+    assert len(places) == 0
+
+
+def test_longest_stall_is_the_longest_run_growing_less_than_half_a_square_metre():
+    #        step: 0   1   2    3    4    5    6    7    8
+    covered = [0.0, 3.0, 3.1, 3.2, 3.3, 3.45, 6.0, 6.1, 9.0]
+    assert longest_stall(covered) == 4  # steps 2-5 add 0.45 m^2 (from 3.0 to 3.45)
+    assert longest_stall([0.0, 1.0, 2.0, 3.0]) == 0
+    assert longest_stall([0.0] * 11) == 10
+    assert longest_stall([0.0, 5.0, 4.8, 5.1]) == 2  # a rebuilt map's dip is not growth
+
+
+# -- UPEN: goals the agent got stuck at are not chosen again --------------------------------------
+RES = 0.05
+SPEC = GridSpec((0.0, 0.0), RES, (120, 120))  # 6 m x 6 m
+
+
+def open_space():
+    return GridPlanningSpace(np.full(SPEC.shape, 0.05, np.float32), SPEC.origin_xy, RES, 0.18,
+                             unknown=None, unknown_is_free=True)
+
+
+def test_upen_exploration_leaves_out_branches_ending_near_an_unreachable_goal():
+    variance = np.zeros(SPEC.shape, np.float32)
+    variance[:, 80:] = 0.2  # most uncertain east of x = 4 m
+    variance[:30, :] = 0.1  # less so south of y = 1.5 m
+    policy = UpenExplore(UpenParams(candidates=10, branch_length=2.5), 0.18)
+    pose = np.array([3.0, 3.0, 0.0])
+    first = policy.explore(open_space(), variance, pose, 3, SPEC)
+    policy.mark_unreachable(first.stg)
+    again = policy.explore(open_space(), variance, pose, 3, SPEC)
+    assert again is not None and np.linalg.norm(again.stg - first.stg) >= 0.5
+    assert all(np.linalg.norm(c[-1] - first.stg) >= 0.5 for c in again.candidates)
+    policy.reset()  # a new episode forgets
+    assert np.allclose(policy.explore(open_space(), variance, pose, 3, SPEC).stg, first.stg)
+
+
+def test_upen_point_goal_never_drops_the_goal():
+    members = np.full((4, *SPEC.shape), 0.05, np.float32)
+    policy = UpenPointNav(UpenParams(candidates=4), 0.18)
+    pose, goal = np.array([1.0, 3.0, 0.0]), np.array([5.0, 3.0])
+    first = policy.choose(open_space(), members, pose, goal, 1, SPEC)
+    for candidate in first.candidates:  # every way there marked unreachable
+        policy.mark_unreachable(point_at_distance(candidate, policy.params.stg_distance))
+    again = policy.choose(open_space(), members, pose, goal, 1, SPEC)
+    assert again is not None and np.allclose(again.path[-1], goal, atol=0.1)
+
+
+# -- hand-built agent maps -------------------------------------------------------------------------
+def small_config(*extra) -> Config:
+    from upen_pipeline.config import load_config
+
+    return load_config("explore", ["mapping.global_shape=[200,200]", *extra])
+
+
+def write_classes(mapper: Mapper, classes: np.ndarray) -> None:
+    """Fuse a hand-built (H, W) class map into the mapper as confident observations (0 stays unseen)."""
+    probs = np.full((3, *classes.shape), 0.01, np.float32)
+    for k in (OCCUPIED, FREE):
+        probs[k][classes == k] = 0.98
+    seen = classes > 0
+    mapper.observed.fuse_window(slice(0, classes.shape[0]), slice(0, classes.shape[1]), probs, seen)
+    mapper.occupied[:] = mapper.observed.classes() == OCCUPIED  # as the mapper does after each frame
+
+
+def free_square(mapper: Mapper, half_m: float, write: bool = True) -> np.ndarray:
+    """A known free square around the origin (the agent's start); unknown everywhere else."""
+    classes = np.zeros(mapper.spec.shape, np.uint8)
+    r0, c0 = mapper.spec.world_to_cell([-half_m, -half_m])
+    r1, c1 = mapper.spec.world_to_cell([half_m, half_m])
+    classes[r0:r1, c0:c1] = FREE
+    if write:
+        write_classes(mapper, classes)
+    return classes
+
+
+def whole(mapper: Mapper):
+    return slice(0, mapper.spec.shape[0]), slice(0, mapper.spec.shape[1])
+
+
+def test_fbe_forgets_its_blacklist_every_time_only_blacklisted_frontiers_remain():
+    mapper = Mapper(small_config())
+    free_square(mapper, 1.0)
+    policy, pose = FrontierPolicy(), np.zeros(3)
+    view = mapper.view(whole(mapper))
+    for _ in range(120):  # every frontier given up, again and again
+        plan = policy.plan(view, pose, None, 0)
+        assert plan is not None  # a reachable frontier exists: never idle
+        policy.mark_unreachable(plan.stg)
+    assert policy.stats()["frontier_blacklist_resets"] >= 2
+
+
+def test_fbe_on_the_fused_map_falls_back_to_the_observed_frontiers(two_rooms):
+    config = small_config()
+    mapper = Mapper(config, two_rooms.ensemble(config))
+    free_square(mapper, 0.5)
+    crop = config.mapping.crop_shape
+    occupied_everywhere = np.zeros((4, 3, *crop), np.float32)
+    occupied_everywhere[:, OCCUPIED] = 1.0  # the prediction walls the known square in: no fused frontier
+    mapper.maps.update(occupied_everywhere, np.zeros(3))
+    view = mapper.view(whole(mapper))
+    policy = FrontierPolicy(on_belief=True)
+    classes = np.where(view.void, np.uint8(OCCUPIED), view.belief_classes())
+    assert policy.nearest(classes, view.occupied, np.zeros(3), view.spec) is None
+    plan = policy.plan(view, np.zeros(3), None, 0)
+    assert plan is not None and np.abs(plan.stg).max() == pytest.approx(0.5, abs=0.1)  # the square's edge
+
+
+def test_bumps_and_observed_obstacles_block_every_planner_whatever_the_prediction(two_rooms):
+    config = small_config()
+    mapper = Mapper(config, two_rooms.ensemble(config))
+    classes = free_square(mapper, 1.0, write=False)
+    wall_rc = mapper.spec.world_to_cell([0.5, 0.0])
+    classes[wall_rc[0] - 2:wall_rc[0] + 3, wall_rc[1]] = OCCUPIED  # an observed obstacle at (0.5, 0)
+    write_classes(mapper, classes)
+    all_free = np.zeros((4, 3, *config.mapping.crop_shape), np.float32)
+    all_free[:, FREE] = 1.0  # the prediction says free everywhere, the obstacle too
+    mapper.maps.update(all_free, np.zeros(3))
+    bumps = np.zeros(mapper.spec.shape, bool)
+    for x in (-0.5, 1.5):  # a bump on observed free floor, one on an unobserved (predicted free) cell
+        r, c = mapper.spec.world_to_cell([x, 0.0])
+        bumps[r - 1:r + 2, c - 1:c + 2] = True
+    view = MapView(mapper, whole(mapper), bumps=bumps)
+    r, c = mapper.spec.world_to_cell([1.5, 0.0])
+    assert view.unobserved[r, c] and not view.unknown[r, c]  # never seen, predicted free
+    spaces = {
+        "upen": grid_space(view, view.blocked(view.mean[1]), view.unknown, 0.18, 0.5),
+        "direct": grid_space(view, view.observed_probabilities()[1], view.unobserved, 0.18, 0.5),
+        "unknown is free": grid_space(view, np.zeros(view.occupied.shape, np.float32),
+                                      np.ones(view.occupied.shape, bool), 0.18, 0.5),
+    }
+    for name, space in spaces.items():
+        for xy in ([0.5, 0.0], [-0.5, 0.0], [1.5, 0.0]):
+            assert not space.is_valid(np.array(xy)), (name, xy)
+        assert space.is_valid(np.array([-0.5, 0.7])), name  # free floor away from both stays free
+    # Without the bumps the bumped floor is free again: they are what blocks it.
+    assert grid_space(mapper.view(whole(mapper)), view.observed_probabilities()[1], view.unobserved,
+                      0.18, 0.5).is_valid(np.array([-0.5, 0.0]))
+    r, c = mapper.spec.world_to_cell([-0.5, 0.0])
+    assert view.occupied[r, c] and not mapper.occupied[r, c]  # the frontier search's obstacles too
+
+
+# -- the navigator -------------------------------------------------------------------------------
+def stuck_navigator(task: str, method: str, goal=None, steps: int = 41):
+    """A navigator whose robot never moves and whose map never grows, acted `steps` times."""
+    config = small_config(f"policy.method={method}")
+    mapper = Mapper(config)
+    free_square(mapper, 2.0)
+    navigator = Navigator(config, task, make_policy(config, task), mapper.spec)
+    navigator.reset(goal)
+    timer, pose, stgs = StepTimer(), np.zeros(3), []
+    for _ in range(steps):
+        navigator.act(mapper, pose, timer)
+        stgs.append(None if navigator.plan is None else navigator.plan.stg.copy())
+    return navigator, stgs
+
+
+def test_a_stuck_explorer_gives_up_its_goal_and_replans_at_once():
+    navigator, stgs = stuck_navigator("explore", "fbe-observed", steps=40)
+    assert navigator.stats()["stalls_detected"] == 0
+    navigator, stgs = stuck_navigator("explore", "fbe-observed", steps=41)
+    stats = navigator.stats()
+    assert stats["stalls_detected"] == 1
+    assert stats["plan_modes"].get("progress: frontier") == 1
+    frontier = navigator.policy.policies[0]
+    assert len(frontier.blacklist) >= 1 and not frontier.blacklist.allows(stgs[-2][None])[0]
+    assert np.linalg.norm(stgs[-1] - stgs[-2]) >= 0.5  # a new goal, far from the one given up
+
+
+@pytest.mark.parametrize("goal, marked", [((1.0, 0.0), 0), ((3.5, 0.0), 1)])
+def test_a_stuck_point_goal_agent_keeps_its_goal_and_replans(goal, marked):
+    navigator, stgs = stuck_navigator("pointnav", "upen", goal=np.array(goal), steps=41)
+    assert navigator.stats()["stalls_detected"] == 1
+    assert any(k.startswith("progress: ") for k in navigator.stats()["plan_modes"])
+    assert np.allclose(navigator.goal, goal) and navigator.plan is not None
+    upen = navigator.policy.policies[0]
+    assert len(upen.unreachable) == marked  # the final goal itself is never marked
+    if marked:
+        assert upen.unreachable.allows(np.array([goal]))[0]
+
+
+def test_the_navigator_plans_with_the_controllers_bumps():
+    config = small_config("policy.method=fbe-observed")
+    mapper = Mapper(config)
+    free_square(mapper, 2.0)
+    navigator = Navigator(config, "explore", make_policy(config, "explore"), mapper.spec)
+    controller = navigator.controller
+    pose = np.array([0.0, 0.0, 0.0])
+    controller.last_action, controller.last_pose = Action.MOVE_FORWARD, pose.copy()  # it did not move
+    assert controller.notice_motion(pose) and controller.last_blocked
+    view = navigator._view(mapper, whole(mapper))
+    ahead = mapper.spec.world_to_cell([0.26, 0.0])
+    assert view.occupied[ahead[0], ahead[1]] and not mapper.occupied[ahead[0], ahead[1]]
