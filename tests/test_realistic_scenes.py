@@ -88,7 +88,7 @@ def test_style_dispatch_in_load_scene(scenes):
     np.testing.assert_array_equal(realistic.boxes, scenes[0].boxes)
     classic = load_scene("test:0", SceneConfig(style="classic"))
     np.testing.assert_array_equal(classic.boxes, generate_scene(20000, SceneConfig()).boxes)
-    assert "style" not in classic.metadata
+    assert classic.metadata["style"] == "classic"
     with pytest.raises(ValueError, match="style"):
         SceneConfig(style="baroque")
 
