@@ -15,7 +15,12 @@ import numpy as np
 
 from upen_pipeline.actions import Action
 from upen_pipeline.geometry import GridSpec, wrap_angle
-from upen_pipeline.policies.traversable import free_space, geodesic_distance
+from upen_pipeline.policies.traversable import (
+    clearance_speed,
+    free_space,
+    geodesic_distance,
+    obstacle_distance,
+)
 
 _NEIGHBOURS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])
 
@@ -31,6 +36,9 @@ class ControllerConfig:
     bump_radius: float = 0.08
     robot_radius: float = 0.18
     bump_lifetime: int = 150
+    # The field is marched slower within this distance (m) beyond the robot radius of an obstacle, so
+    # paths keep that much room where there is room (a path on the inflation boundary grazes walls).
+    comfort_margin: float = 0.15
 
     @classmethod
     def for_robot(cls, robot) -> ControllerConfig:
@@ -168,8 +176,12 @@ class Controller:
                 return None
             rows, cols = slice(lo[0], hi[0]), slice(lo[1], hi[1])
             blocked = occupied[rows, cols] | self._bumps_in(rows, cols)
-            window = free_space(blocked, cfg.robot_radius / spec.resolution, [a, t])
-            distance = _geodesic_field(window, t, spec.resolution)
+            clearance = obstacle_distance(blocked)
+            # An obstacle's face may lie up to half a cell nearer than its cell's centre.
+            radius = cfg.robot_radius / spec.resolution + 0.5
+            window = free_space(blocked, radius, [a, t], distance=clearance)
+            speed = clearance_speed(clearance, radius, cfg.comfort_margin / spec.resolution)
+            distance = _geodesic_field(window, t, spec.resolution, speed)
             if np.isfinite(distance[a[0], a[1]]):
                 break
             if np.all(lo == box_lo) and np.all(hi == box_hi):
@@ -192,10 +204,10 @@ class Controller:
         return spec.cell_to_world(cell + lo)
 
 
-def _geodesic_field(traversable: np.ndarray, target_rc, resolution: float) -> np.ndarray:
-    """Distance (m) to the target for walking its field downhill: cell centres half a cell farther
-    than fast marching says, the target itself 0; inf where unreachable."""
-    out = geodesic_distance(traversable, target_rc, resolution)
+def _geodesic_field(traversable: np.ndarray, target_rc, resolution: float, speed=None) -> np.ndarray:
+    """Distance (m; travel time with `speed`) to the target for walking its field downhill: cell
+    centres half a cell farther than fast marching says, the target itself 0; inf where unreachable."""
+    out = geodesic_distance(traversable, target_rc, resolution, speed)
     reachable = np.isfinite(out)
     if reachable.any():
         out[reachable] += resolution / 2

@@ -1,5 +1,10 @@
 """Where the round robot fits and how far it is from there: the one inflation rule and the one
-geodesic distance the agent side uses (controller and frontier exploration alike)."""
+geodesic distance the agent side uses (controller and frontier exploration alike).
+
+A path that is merely shortest runs along the inflation boundary, one discretisation error from the
+obstacle: the controller therefore marches with a speed that drops near obstacles (`clearance_speed`),
+so its paths keep away from them where there is room and still pass gaps the robot just fits.
+"""
 
 from __future__ import annotations
 
@@ -13,16 +18,25 @@ def _disk(shape, center, radius: float) -> np.ndarray:
     return (rr - center[0]) ** 2 + (cc - center[1]) ** 2 <= radius**2
 
 
-def free_space(occupied: np.ndarray, radius_cells: float, release=()) -> np.ndarray:
+def obstacle_distance(occupied: np.ndarray) -> np.ndarray:
+    """Distance (cells) from each cell to the nearest occupied one (inf everywhere without obstacles)."""
+    if not occupied.any():
+        return np.full(occupied.shape, np.inf)
+    return ndimage.distance_transform_edt(~occupied)
+
+
+def free_space(occupied: np.ndarray, radius_cells: float, release=(), distance: np.ndarray | None = None
+               ) -> np.ndarray:
     """Traversable cells: farther than the robot radius from every obstacle.
 
     Near each cell in `release` (the agent, which the map may show inside an obstacle's margin, and
     targets such as frontiers, which lie on it) half the margin is enough, so the robot can leave a
-    tight spot without being allowed to drive into what it knows is there.
+    tight spot without being allowed to drive into what it knows is there. `distance`: the
+    `obstacle_distance` of `occupied`, when the caller has it already.
     """
     if not occupied.any():
         return np.ones(occupied.shape, dtype=bool)
-    distance = ndimage.distance_transform_edt(~occupied)
+    distance = obstacle_distance(occupied) if distance is None else distance
     free = distance > radius_cells
     for rc in release:
         free[_disk(free.shape, rc, radius_cells + 1.0) & (distance > radius_cells / 2)] = True
@@ -30,9 +44,20 @@ def free_space(occupied: np.ndarray, radius_cells: float, release=()) -> np.ndar
     return free
 
 
-def geodesic_distance(traversable: np.ndarray, source_rc, resolution: float) -> np.ndarray:
+def clearance_speed(distance: np.ndarray, radius_cells: float, comfort_cells: float,
+                    slowest: float = 0.2) -> np.ndarray:
+    """Marching speed per cell: 1 at `comfort_cells` or more beyond the robot radius from the nearest
+    obstacle, falling linearly to `slowest` at the radius (a cost map's inflation decay)."""
+    if comfort_cells <= 0:
+        return np.ones(distance.shape)
+    return np.clip((distance - radius_cells) / comfort_cells, slowest, 1.0)
+
+
+def geodesic_distance(traversable: np.ndarray, source_rc, resolution: float,
+                      speed: np.ndarray | None = None) -> np.ndarray:
     """Fast-marching distance (m) from a cell over the traversable cells connected to it; inf elsewhere
-    (everywhere when fewer than two cells are connected)."""
+    (everywhere when fewer than two cells are connected). With `speed` (0 < speed <= 1 per cell) it is
+    the travel time, in metres at full speed."""
     r, c = source_rc
     labels, _ = ndimage.label(traversable)
     reachable = labels == labels[r, c]
@@ -41,6 +66,10 @@ def geodesic_distance(traversable: np.ndarray, source_rc, resolution: float) -> 
         return out
     phi = np.ones(traversable.shape)
     phi[r, c] = -1.0
-    field = skfmm.distance(np.ma.MaskedArray(phi, ~reachable), dx=resolution)
+    phi = np.ma.MaskedArray(phi, ~reachable)
+    if speed is None:
+        field = skfmm.distance(phi, dx=resolution)
+    else:
+        field = skfmm.travel_time(phi, np.ma.MaskedArray(speed, ~reachable), dx=resolution)
     out[reachable] = np.ma.filled(field, np.inf)[reachable]
     return out
