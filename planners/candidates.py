@@ -94,6 +94,7 @@ def paths_to_goal(
     planner_settings: dict | None = None,
     params: PlannerParams | None = None,
     deadline: float | None = None,
+    first_solution: bool = False,
 ) -> list[Candidate]:
     """Up to `k` paths from start to goal, one per independent seeded solve.
 
@@ -106,6 +107,8 @@ def paths_to_goal(
     make_planner (e.g. {"KNearest": False} makes RRTstar's Python-objective calls ~50x fewer), then
     `params`, OMPL parameters by their declared names ({"range": 0.4}), override everything.
     `deadline` (perf_counter s): no solve starts after it, solve i gets at most (time left) / (k - i).
+    `first_solution`: an optimising planner (RRT*, BIT*, ...) stops at its first path instead of refining
+    it for its whole iteration budget (the objective's cost threshold is set to infinity).
     """
     check_deadline(deadline)
     if k < 1:
@@ -123,7 +126,7 @@ def paths_to_goal(
 
     settings = {**(python_objective_settings(planner) if with_objective else {}), **(planner_settings or {})}
     setup = _Solve(planner, max_iterations, float(goal_tolerance), range_m, goal_bias, settings, params,
-                   objective_factory if with_objective else None, simplify, allow_approximate)
+                   objective_factory if with_objective else None, simplify, allow_approximate, first_solution)
     seed_ompl(seed)
     out: list[Candidate] = []
     for i in range(k):
@@ -150,12 +153,17 @@ class _Solve:
     objective_factory: ObjectiveFactory | None
     simplify: bool
     allow_approximate: bool
+    first_solution: bool = False
 
     def run(self, space: GridPlanningSpace, start, goal, limit: float) -> Candidate | None:
         si = space.si
         pdef = ob.ProblemDefinition(si)
         pdef.setStartAndGoalStates(space.state(*start), space.state(*goal), self.goal_tolerance)
         objective = self.objective_factory(si) if self.objective_factory is not None else None
+        if self.first_solution:
+            # Any path satisfies an infinite threshold: optimising planners return their first one.
+            objective = objective if objective is not None else ob.PathLengthOptimizationObjective(si)
+            objective.setCostThreshold(ob.Cost(float("inf")))
         if objective is not None:
             pdef.setOptimizationObjective(objective)  # must precede planner.setup()
         solver = make_planner(self.planner, si, range_m=self.range_m, goal_bias=self.goal_bias,

@@ -17,7 +17,7 @@ from planners.candidates import (
     paths_to_goal,
     ring_goal_branches,
 )
-from planners.objectives import information_objective, risk_length_objective
+from planners.objectives import CostMapObjective, information_objective, risk_length_objective
 from planners.paths import path_cells, path_length
 from planners.space import GridPlanningSpace
 
@@ -211,7 +211,7 @@ def test_unusable_objective_is_dropped_with_one_warning(door_space):
 PRM_SCRIPT = """
 import json, warnings, numpy as np
 from planners.candidates import paths_to_goal
-from planners.objectives import information_objective, risk_length_objective
+from planners.objectives import CostMapObjective, information_objective, risk_length_objective
 from planners.space import GridPlanningSpace
 p = np.full((100, 100), 0.05); p[:, 48:52] = 0.95; p[60:80, 48:52] = 0.05
 space = GridPlanningSpace(p, (0.0, 0.0), 0.05, 0.1)
@@ -261,3 +261,30 @@ def test_exploration_with_an_optimising_planner_and_objective(room_space):
     for b in branches:
         assert path_length(b) <= 2.5 + 1e-9
         _assert_valid_path(room_space, b)
+
+
+def test_first_solution_stops_an_optimising_planner_at_its_first_path(door_space):
+    calls = {"refined": 0, "first": 0}
+
+    class Counting(CostMapObjective):
+        def __init__(self, si, key):
+            super().__init__(si, np.ones((N, N)), (0.0, 0.0), RES)
+            self.key = key
+
+        def motionCost(self, s1, s2):  # noqa: N802 (OMPL's name)
+            calls[self.key] += 1
+            return super().motionCost(s1, s2)
+
+    def counting(key):
+        return lambda si: Counting(si, key)
+
+    kwargs = dict(k=1, planner="RRTstar", seed=3, max_iterations=3000, time_limit=20.0)
+    refined = paths_to_goal(door_space, (2.0, 2.0), (8.0, 8.0), objective_factory=counting("refined"),
+                            **kwargs)
+    first = paths_to_goal(door_space, (2.0, 2.0), (8.0, 8.0), objective_factory=counting("first"),
+                          first_solution=True, **kwargs)
+    assert len(refined) == len(first) == 1
+    _assert_valid_path(door_space, first[0].path)
+    assert calls["first"] < calls["refined"] / 3  # stopped early instead of rewiring for 3000 iterations
+    # Without an objective the planner gets a length objective that any path satisfies.
+    assert paths_to_goal(door_space, (2.0, 2.0), (8.0, 8.0), first_solution=True, **kwargs)
