@@ -47,6 +47,7 @@ def build_report(
             "store_every": tcfg.store_every,
             "episodes_per_scene": tcfg.episodes_per_scene,
             "steps_per_episode": tcfg.steps_per_episode,
+            "scene_style": cfg.scene.style,
         },
         "train_config": tcfg.model_dump(mode="json"),
         "seed": cfg.seed,
@@ -143,8 +144,9 @@ def _data_and_training(report: dict) -> str:
     wall_min = training.get("train_wall_seconds", 0) / 60
     return f"""
 ## Training data
-Procedural `train` scenes ({data["train_scenes"]} scenes, {training.get("train_samples")} samples),
-validation on `val` scenes ({data["val_scenes"]} scenes, {m["samples"]} samples). The robot drives to
+Procedural `train` scenes, {data.get("scene_style", "classic")} style ({data["train_scenes"]} scenes,
+{training.get("train_samples")} samples), validation on `val` scenes ({data["val_scenes"]} scenes,
+{m["samples"]} samples). The robot drives to
 random navigable goals with the agent's own controller on the GT obstacles and the real actions
 (0.25 m forward, 10 deg turns); the observed map is built by the agent's own mapper at the true
 pose, one sample every {data["store_every"]} steps; GT crop = the scene GT cropped at the same pose (nearest).
@@ -168,6 +170,13 @@ def _subset_unit(tc: dict) -> str:
 def _subset_sizes(training: dict) -> str:
     sizes = training.get("subset_sizes", [training.get("subset_size")])
     return ", ".join(str(s) for s in sizes)
+
+
+def _style_text(style: str) -> str:
+    if style == "realistic":
+        return ("the realistic style: angled walls, open plan, small rooms, dense rotated and round "
+                "furniture, statistics matched to real floors")
+    return "the classic style: axis-aligned rooms, corridors, box furniture"
 
 
 def _void_text(tc: dict) -> str:
@@ -228,8 +237,9 @@ top-variance decile {100 * unc["error_rate_top_variance_decile"]:.1f}% vs bottom
 Beats both references on hidden cells (accuracy and mean IoU): {"yes" if beats else "NO"}.
 
 ## Limitations
-Trained only on procedural box-world scenes (axis-aligned rooms, corridors, box furniture), with the
-true pose and noise-free depth; real buildings, noisy depth or drifting poses are out of distribution.
+Trained only on procedural scenes ({_style_text(report["data"].get("scene_style", "classic"))}), with
+the true pose and noise-free depth; real scans (ragged edges, clutter of other shapes), noisy depth or
+drifting poses are out of distribution.
 Small data set and short training (CPU budget), so expect overconfidence on unusual layouts.
 
 Reproduce: `make train` (packaged config `train`; writes into `runs/train`), then
