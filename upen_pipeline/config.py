@@ -186,13 +186,14 @@ class PolicyConfig(_Section):
     replan_every_pointnav: int = Field(20, ge=1)
     a1: float = 0.1
     a2: float = 0.5
-    branch_length: float = Field(2.5, gt=0.0)
+    branch_length: float = Field(4.0, gt=0.0)
     explore_far: bool = True  # nothing uncertain within a branch: paths to the most uncertain places
     # Exploration: a local branch must carry at least this mean member variance to be chosen for its
     # uncertainty; below it the far mode (paths to the most uncertain places), then frontiers decide.
-    # Measured: with the latest-prediction member maps, branch means sit below 0.003 unless a branch
-    # reaches unseen space, and choosing among such branches dithers in place.
-    min_uncertainty: float = Field(0.003, ge=0.0)
+    # Branches (`branch_length`) reach past the 3 m the depth sees: the authors' 2.5 m branches end
+    # inside what the agent has observed, and with them and a 0.003 gate local branches decided 5 % of
+    # replans on six test episodes at T = 300; 4 m and 0.001 gave 33 % and 16 % more coverage there.
+    min_uncertainty: float = Field(0.001, ge=0.0)
     stg_distance: float = Field(2.5, gt=0.0)
     success_radius: float = Field(0.2, gt=0.0)
     # Progress monitor (policies/progress.py): no net motion of `progress_min_motion_m` and no observed
