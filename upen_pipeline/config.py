@@ -194,6 +194,9 @@ class PolicyConfig(_Section):
     # inside what the agent has observed, and with them and a 0.003 gate local branches decided 5 % of
     # replans on six test episodes at T = 300; 4 m and 0.001 gave 33 % and 16 % more coverage there.
     min_uncertainty: float = Field(0.001, ge=0.0)
+    # The variance exploration maximises: of P(free) (can the robot drive there?) or, as the paper, of
+    # P(occupied); with the void class the latter is high along the whole outside of the walls.
+    explore_variance_of: Literal["free", "occupied"] = "free"
     stg_distance: float = Field(2.5, gt=0.0)
     success_radius: float = Field(0.2, gt=0.0)
     # Progress monitor (policies/progress.py): no net motion of `progress_min_motion_m` and no observed

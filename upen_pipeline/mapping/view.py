@@ -96,9 +96,21 @@ class MapView:
         hard = self.occupied
         return np.where(hard, np.float32(1.0), occupancy), None if unknown is None else unknown & ~hard
 
-    def informative_variance(self) -> np.ndarray:
-        """The variance where exploring can inform: none outside the building (predicted void)."""
-        return np.where(self.void, np.float32(0.0), self.variance)
+    def informative_variance(self, of: str = "occupied") -> np.ndarray:
+        """The variance where exploring can inform: none outside the building (predicted void).
+
+        `of` "occupied": across members of P(occupied) (the paper's uncertainty map); "free": of
+        P(free), the uncertainty whether a cell can be driven through. With a void class the two differ
+        just outside the walls: members unsure between "wall" and "outside" disagree on P(occupied)
+        along the whole outline of the building, which no exploration can resolve, but agree that the
+        cells are not free."""
+        if of == "occupied":
+            variance = self.variance
+        elif len(self.beliefs) < 2:
+            variance = np.zeros(self.occupied.shape)
+        else:
+            variance = self.beliefs[:, 2].var(axis=0, ddof=1)
+        return np.where(self.void, np.float32(0.0), variance)
 
     def observed_probabilities(self) -> np.ndarray:
         """(3, h, w) the observations alone."""

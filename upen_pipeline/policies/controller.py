@@ -16,6 +16,7 @@ import numpy as np
 from upen_pipeline.actions import Action
 from upen_pipeline.geometry import GridSpec, wrap_angle
 from upen_pipeline.policies.traversable import (
+    clearance_radius,
     clearance_speed,
     free_space,
     geodesic_distance,
@@ -177,8 +178,7 @@ class Controller:
             rows, cols = slice(lo[0], hi[0]), slice(lo[1], hi[1])
             blocked = occupied[rows, cols] | self._bumps_in(rows, cols)
             clearance = obstacle_distance(blocked)
-            # An obstacle's face may lie up to half a cell nearer than its cell's centre.
-            radius = cfg.robot_radius / spec.resolution + 0.5
+            radius = clearance_radius(cfg.robot_radius, spec.resolution) / spec.resolution
             window = free_space(blocked, radius, [a, t], distance=clearance)
             speed = clearance_speed(clearance, radius, cfg.comfort_margin / spec.resolution)
             distance = _geodesic_field(window, t, spec.resolution, speed)

@@ -7,7 +7,7 @@ import numpy as np
 from planners import path_length, paths_to_goal, point_at_distance
 from upen_pipeline.policies.plan import Plan
 from upen_pipeline.policies.policy import Policy
-from upen_pipeline.policies.upen import UpenParams, grid_space
+from upen_pipeline.policies.upen import UpenParams, grid_space, planning_pose
 
 
 class DirectPolicy(Policy):
@@ -21,6 +21,9 @@ class DirectPolicy(Policy):
         deadline = p.deadline()
         space = grid_space(view, view.observed_probabilities()[1], view.unobserved, self.robot_radius,
                            self.occupied_threshold)
+        pose = planning_pose(space, pose)
+        if pose is None:
+            return None
         paths = paths_to_goal(space, pose[:2], goal, k=p.candidates, planner=p.planner, seed=seed,
                               max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
                               goal_bias=p.goal_bias, params=p.planner_params, deadline=deadline)

@@ -19,6 +19,7 @@ from upen_pipeline.policies.frontier import FrontierPolicy
 from upen_pipeline.policies.policy import Chain, Policy
 from upen_pipeline.policies.random_walk import RandomWalk
 from upen_pipeline.policies.straight import StraightToGoal
+from upen_pipeline.policies.traversable import clearance_radius
 from upen_pipeline.policies.upen import UpenExplore, UpenParams, UpenPointNav
 
 TASKS = ("explore", "pointnav")
@@ -90,13 +91,18 @@ def make_policy(config: Config, task: str) -> Policy:
 
 
 # -- the product's methods -------------------------------------------------------------------------
+def _radius(config: Config) -> float:
+    """What every planning policy inflates obstacles by (the controller's rule)."""
+    return clearance_radius(config.robot.radius, config.mapping.resolution)
+
+
 def _explore_with(first: Callable[[Config, Method], Policy] | None, frontiers_on_belief: bool = False):
     """An exploration chain: `first` (if any), then frontiers (of the fused map when
     `frontiers_on_belief`, else of the observed map); frontiers are also the escape when the
     controller cannot reach the goal another policy chose."""
 
     def build(config: Config, method: Method) -> Policy:
-        frontier = FrontierPolicy(config.robot.radius, on_belief=frontiers_on_belief)
+        frontier = FrontierPolicy(_radius(config), on_belief=frontiers_on_belief)
         head = [first(config, method)] if first is not None else []
         return Chain([*head, frontier], escape=frontier)
 
@@ -104,7 +110,7 @@ def _explore_with(first: Callable[[Config, Method], Policy] | None, frontiers_on
 
 
 def _upen_explore(config: Config, method: Method) -> Policy:
-    return UpenExplore(method.upen_params(config), config.robot.radius, config.planner.occupied_threshold)
+    return UpenExplore(method.upen_params(config), _radius(config), config.planner.occupied_threshold)
 
 
 def _random(config: Config, method: Method) -> Policy:
@@ -116,7 +122,7 @@ def _pointnav_with(first: Callable[[Config, Method], Policy] | None):
 
     def build(config: Config, method: Method) -> Policy:
         params = method.upen_params(config)
-        direct = DirectPolicy(params, config.robot.radius, config.planner.occupied_threshold)
+        direct = DirectPolicy(params, _radius(config), config.planner.occupied_threshold)
         head = [first(config, method)] if first is not None else []
         return Chain([*head, direct, StraightToGoal()])
 
@@ -124,7 +130,7 @@ def _pointnav_with(first: Callable[[Config, Method], Policy] | None):
 
 
 def _upen_pointnav(config: Config, method: Method) -> Policy:
-    return UpenPointNav(method.upen_params(config), config.robot.radius, config.planner.occupied_threshold)
+    return UpenPointNav(method.upen_params(config), _radius(config), config.planner.occupied_threshold)
 
 
 # Baselines first, then the UPEN family: the order reports list methods in.

@@ -18,6 +18,13 @@ def _disk(shape, center, radius: float) -> np.ndarray:
     return (rr - center[0]) ** 2 + (cc - center[1]) ** 2 <= radius**2
 
 
+def clearance_radius(robot_radius: float, resolution: float) -> float:
+    """The radius (m) the agent inflates obstacles by: the robot's plus half a cell, since an
+    obstacle's face may lie half a cell nearer than the centre of the cell that maps it. Every planner
+    and the controller use it, so no plan runs through a gap the controller will not drive."""
+    return robot_radius + resolution / 2
+
+
 def obstacle_distance(occupied: np.ndarray) -> np.ndarray:
     """Distance (cells) from each cell to the nearest occupied one (inf everywhere without obstacles)."""
     if not occupied.any():

@@ -59,6 +59,7 @@ class UpenParams:
     scores: str = "uncertainty"  # "random": random path scores (the upen-random ablation)
     planner_params: dict = field(default_factory=dict)  # OMPL parameters by name, set after range, goal bias
     candidates_from: str = "auto"  # exploration candidates: "tree", "goals" or "auto" (tree where it grows)
+    variance_of: str = "free"  # exploration's uncertainty map: variance of P(free) or of P(occupied)
 
     @classmethod
     def from_config(cls, config, **overrides) -> UpenParams:
@@ -75,7 +76,7 @@ class UpenParams:
             "min_uncertainty": policy.min_uncertainty, "range_m": p.step_cells * config.mapping.resolution,
             "goal_bias": p.goal_bias, "max_iterations": p.max_iterations, "time_limit": p.time_limit,
             "replan_budget": p.replan_budget, "objective": resolve_objective(p.objective, p.name),
-            "explore_far": policy.explore_far,
+            "explore_far": policy.explore_far, "variance_of": policy.explore_variance_of,
             "planner_params": dict(p.params), "candidates_from": p.candidates_from,
         }
         return cls(**{**values, **overrides})
@@ -103,6 +104,17 @@ def grid_space(view, occupancy, unknown, robot_radius: float, occupied_threshold
                              occupied_threshold=occupied_threshold, unknown=unknown, unknown_is_free=True)
 
 
+START_SNAP_M = 1.0
+
+
+def planning_pose(space: GridPlanningSpace, pose) -> np.ndarray | None:
+    """The pose plans start from: the agent's, or at the nearest valid place within START_SNAP_M when
+    the inflation margin and its own bump marks cover where it stands (wedged among furniture, every
+    planner would otherwise refuse the start, and the agent would get no plan at all)."""
+    start = space.nearest_valid(np.asarray(pose[:2], dtype=float), START_SNAP_M)
+    return None if start is None else np.array([start[0], start[1], pose[2]])
+
+
 def mean_along(values: np.ndarray, path: np.ndarray, spec: GridSpec) -> float:
     cells = path_cells(path, spec.origin_xy, spec.resolution, spec.shape)
     return float(values[cells[:, 0], cells[:, 1]].mean()) if len(cells) else 0.0
@@ -123,8 +135,9 @@ def ucb_scores(member_occupancy: np.ndarray, paths: list[np.ndarray], spec: Grid
 
 
 def uncertainty_peaks(variance: np.ndarray, spec: GridSpec, pose, k: int, floor: float,
-                      space: GridPlanningSpace) -> list[np.ndarray]:
-    """Up to k valid places of locally maximal uncertainty (one per uncertain region, largest first)."""
+                      space: GridPlanningSpace) -> list[tuple[np.ndarray, float]]:
+    """Up to k (valid place, variance mass) of locally maximal uncertainty, one per uncertain region
+    (largest region first); the mass is the region's summed variance."""
     from scipy import ndimage
 
     positive = variance[variance > 0]
@@ -133,14 +146,16 @@ def uncertainty_peaks(variance: np.ndarray, spec: GridSpec, pose, k: int, floor:
     labels, n = ndimage.label(hot, structure=np.ones((3, 3)))
     if n == 0:
         return []
-    sizes = ndimage.sum(hot, labels, index=np.arange(1, n + 1))
-    peaks = ndimage.maximum_position(variance, labels, index=np.arange(1, n + 1))
+    index = np.arange(1, n + 1)
+    sizes = ndimage.sum(hot, labels, index=index)
+    masses = ndimage.sum(variance, labels, index=index)
+    peaks = ndimage.maximum_position(variance, labels, index=index)
     goals = []
     for i in np.argsort(-sizes, kind="stable"):
         xy = spec.cell_to_world(np.array(peaks[i]))
         snapped = space.nearest_valid(xy, 0.5)
         if snapped is not None:
-            goals.append(snapped)
+            goals.append((snapped, float(masses[i])))
         if len(goals) == k:
             break
     return goals
@@ -206,7 +221,9 @@ class UpenExplore(_UpenPolicy):
             return None
         deadline = self.params.deadline()
         space = self._space(view, view.blocked(view.mean[1]), view.unknown)
-        return self.explore(space, view.informative_variance(), pose, seed, view.spec, deadline)
+        variance = view.informative_variance(self.params.variance_of)
+        pose = planning_pose(space, pose)
+        return None if pose is None else self.explore(space, variance, pose, seed, view.spec, deadline)
 
     def explore(self, space: GridPlanningSpace, variance, pose, seed: int, spec: GridSpec,
                 deadline: float | None = None) -> Plan | None:
@@ -239,6 +256,14 @@ class UpenExplore(_UpenPolicy):
             return list(np.random.default_rng(seed).uniform(1e-3, 1.0, len(paths)))
         return [mean_along(variance, b, spec) for b in paths]
 
+    def _far_scores(self, masses: list[float], paths, seed: int) -> list[float]:
+        """How much uncertainty a far place holds per metre of the way there (its region's variance
+        mass / (path length + 1 m)). The mean along the path, the local branches' score, would favour
+        short paths into small pockets beside furniture over the large uncertain region beyond a door."""
+        if self.params.scores == "random":
+            return list(np.random.default_rng(seed).uniform(1e-3, 1.0, len(paths)))
+        return [m / (path_length(path) + 1.0) for m, path in zip(masses, paths, strict=True)]
+
     def _uncertain_places(self, space: GridPlanningSpace, variance, pose, seed: int,
                           spec: GridSpec, deadline: float | None) -> Plan | None:
         p = self.params
@@ -246,8 +271,8 @@ class UpenExplore(_UpenPolicy):
         # whether a local branch is informative, not whether anything is left to learn (with the branch
         # threshold here too the agent fell back to frontiers: 73 instead of 116 m^2 on test:16, T = 1000).
         goals = uncertainty_peaks(variance, spec, pose, p.candidates, 0.0, space)
-        paths = []
-        for i, goal in enumerate(goals):
+        paths, masses = [], []
+        for i, (goal, mass) in enumerate(goals):
             # A far path is the way to a place its score already chose among the others: an optimising
             # planner takes its first path there rather than refining each of up to 10 for its whole
             # budget (RRTstar: 340 -> ~90 ms a far replan).
@@ -257,10 +282,10 @@ class UpenExplore(_UpenPolicy):
                                   deadline=share_of_deadline(deadline, len(goals) - i))
             if found:
                 paths.append(found[0].path)
-        paths = self._reachable(paths, [point_at_distance(q, p.stg_distance) for q in paths])
+                masses.append(mass)
         if not paths:
             return None
-        scores = self._scores(variance, paths, spec, seed)
+        scores = self._far_scores(masses, paths, seed)
         best = int(np.argmax(scores))
         if not scores[best] > 0.0:
             return None  # nothing uncertain anywhere reachable: the caller falls back to frontiers
@@ -283,7 +308,11 @@ class UpenPointNav(_UpenPolicy):
         deadline = self.params.deadline()
         members = view.beliefs[:, 1]
         occupancy = view.blocked(view.mean[1])
-        return self.choose(self._space(view, occupancy, view.unknown), members, pose, goal, seed, view.spec,
+        space = self._space(view, occupancy, view.unknown)
+        pose = planning_pose(space, pose)
+        if pose is None:
+            return None
+        return self.choose(space, members, pose, goal, seed, view.spec,
                            objective_factory=self._objective(risk_length_objective, occupancy, view.spec),
                            deadline=deadline)
 

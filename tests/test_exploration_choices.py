@@ -1,0 +1,57 @@
+"""UPEN exploration's choices on hand-built maps: the uncertainty it maximises, far places, a wedged start."""
+
+import numpy as np
+import pytest
+
+from planners import GridPlanningSpace
+from upen_pipeline.config import load_config
+from upen_pipeline.map_classes import FREE, OCCUPIED, UNKNOWN
+from upen_pipeline.mapping.mapper import Mapper
+from upen_pipeline.policies.upen import START_SNAP_M, UpenExplore, UpenParams, planning_pose
+
+RES = 0.05
+
+
+def test_a_wedged_robot_plans_from_the_nearest_valid_place():
+    occupancy = np.zeros((100, 100), np.float32)
+    occupancy[45:55, 53:57] = 1.0  # an obstacle 0.15 m in front of the robot at (2.5, 2.5)
+    space = GridPlanningSpace(occupancy, (0.0, 0.0), RES, 0.2)
+    pose = np.array([2.5, 2.5, 0.3])
+    assert not space.is_valid(pose[:2])
+    start = planning_pose(space, pose)
+    assert start is not None and space.is_valid(start[:2]) and start[2] == 0.3
+    assert 0 < np.hypot(*(start[:2] - pose[:2])) <= START_SNAP_M
+    free_pose = np.array([1.0, 1.0, 0.0])
+    assert np.array_equal(planning_pose(space, free_pose), free_pose)  # a valid pose stays where it is
+    walled = np.ones((100, 100), np.float32)
+    assert planning_pose(GridPlanningSpace(walled, (0.0, 0.0), RES, 0.2), pose) is None
+
+
+def test_far_places_are_scored_by_their_uncertainty_per_metre():
+    policy = UpenExplore(UpenParams(), 0.18)
+    near, far = np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([[0.0, 0.0], [10.0, 0.0]])
+    # A small pocket 1 m away against a large region 10 m away: 1 / 2 < 40 / 11.
+    scores = policy._far_scores([1.0, 40.0], [near, far], seed=0)
+    assert scores == pytest.approx([0.5, 40.0 / 11.0]) and int(np.argmax(scores)) == 1
+    assert int(np.argmax(policy._far_scores([1.0, 4.0], [near, far], seed=0))) == 0  # 0.5 > 4 / 11
+
+
+def test_exploration_variance_of_free_ignores_wall_or_outside_disagreement(two_rooms):
+    config = load_config("explore", ["mapping.global_shape=[200,200]"])
+    mapper = Mapper(config, two_rooms.ensemble(config))
+    members = np.zeros((4, 3, *config.mapping.crop_shape), np.float32)
+    # Left half of the crop: members unsure between wall and outside (never free), wall likelier.
+    members[:, OCCUPIED, :, :80] = np.array([0.5, 0.6, 0.7, 0.8])[:, None, None]
+    members[:, UNKNOWN, :, :80] = 1.0 - members[:, OCCUPIED, :, :80]
+    # Right half: unsure between free and wall, as at an unseen doorway.
+    members[:, OCCUPIED, :, 80:] = np.array([0.2, 0.4, 0.6, 0.8])[:, None, None]
+    members[:, FREE, :, 80:] = 1.0 - members[:, OCCUPIED, :, 80:]
+    mapper.maps.update(members, np.zeros(3))
+    view = mapper.view((slice(0, 200), slice(0, 200)))
+    occupied, free = view.informative_variance("occupied"), view.informative_variance("free")
+    uncertain = occupied > 0.01
+    assert uncertain.sum() > 2 * 70 * 70  # both halves of the crop
+    # Half of the uncertain cells (wall or outside) carry no uncertainty about being free, half do.
+    assert np.mean(free[uncertain] == 0.0) == pytest.approx(0.5, abs=0.05)
+    assert not view.void.any()
+    assert np.allclose(free[uncertain & (free > 0)], occupied[uncertain & (free > 0)])
