@@ -11,7 +11,7 @@ from planners import GridPlanningSpace, point_at_distance
 from upen_pipeline.actions import Action
 from upen_pipeline.agent import StepTimer
 from upen_pipeline.config import Config
-from upen_pipeline.eval.episode import longest_stall
+from upen_pipeline.eval.episode import longest_stall, longest_stall_span
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.map_classes import FREE, OCCUPIED
 from upen_pipeline.mapping.mapper import Mapper
@@ -82,6 +82,8 @@ def test_longest_stall_is_the_longest_run_growing_less_than_half_a_square_metre(
     assert longest_stall([0.0, 1.0, 2.0, 3.0]) == 0
     assert longest_stall([0.0] * 11) == 10
     assert longest_stall([0.0, 5.0, 4.8, 5.1]) == 2  # a rebuilt map's dip is not growth
+    assert longest_stall_span(covered) == (4, 5)  # the stall ends at step 5, with 3.45 m^2 covered
+    assert longest_stall_span([0.0]) == (0, 0)
 
 
 # -- UPEN: goals the agent got stuck at are not chosen again --------------------------------------

@@ -63,18 +63,26 @@ def map_snapshot(agent: Agent, truth: GroundTruth, reference: np.ndarray) -> dic
 STALL_GROWTH_M2 = 0.5  # coverage growth below this over a run of steps: the run is a stall
 
 
-def longest_stall(covered_m2, min_growth_m2: float = STALL_GROWTH_M2) -> int:
-    """The most consecutive steps over which the covered area grew by less than `min_growth_m2`.
+def longest_stall_span(covered_m2, min_growth_m2: float = STALL_GROWTH_M2) -> tuple[int, int]:
+    """(length, last step) of the longest run of consecutive steps over which the covered area grew by
+    less than `min_growth_m2`; (0, 0) for fewer than two values.
 
     `covered_m2`: the area covered before the first step (0) and after each step. A map rebuilt at
     corrected poses can cover a little less than before; the running maximum keeps the series monotone.
     """
     area = np.maximum.accumulate(np.asarray(covered_m2, dtype=float))
     if len(area) < 2:
-        return 0
+        return 0, 0
     # For each step t, the earliest s whose area is within the growth of area[t]: steps s+1..t stall.
     first = np.searchsorted(area, area - min_growth_m2, side="right")
-    return int(np.max(np.arange(len(area)) - first))
+    runs = np.arange(len(area)) - first
+    end = int(np.argmax(runs))
+    return int(runs[end]), end
+
+
+def longest_stall(covered_m2, min_growth_m2: float = STALL_GROWTH_M2) -> int:
+    """The most consecutive steps over which the covered area grew by less than `min_growth_m2`."""
+    return longest_stall_span(covered_m2, min_growth_m2)[0]
 
 
 class MapRecord:
@@ -132,7 +140,11 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
     truth = env.ground_truth()
     final = record.close(agent, truth)
     result = _episode_result(config, task, episode, agent, truth, np.array(true_rel), record)
-    result["longest_stall_steps"] = longest_stall(covered)
+    result["longest_stall_steps"], stall_end = longest_stall_span(covered)
+    # Was there anything left to find during that stall? The reachable free area not yet covered when
+    # it ended (coverage counts every observed cell, so this is a lower bound on what was left).
+    reachable_m2 = float(record.reference.sum() * truth.spec.cell_area)
+    result["uncovered_reachable_after_stall_m2"] = max(reachable_m2 - covered[stall_end], 0.0)
     result["wall_time_s"] = time.perf_counter() - started
     result["ms_per_step"] = 1e3 * result["wall_time_s"] / max(truth.steps, 1)
     result.update({f"final_{k}": v for k, v in final.items()})
