@@ -254,3 +254,14 @@ def test_full_map_queries_equal_brute_force():
     window = (slice(20, 90), slice(100, 180))
     assert np.allclose(ens.member_probabilities(window), beliefs[:, :, 20:90, 100:180], atol=1e-6)
     assert np.allclose(observed_map.probabilities(window), brute_obs[:, 20:90, 100:180], atol=1e-6)
+
+
+def test_observed_area_counts_each_cell_once_however_often_it_is_seen():
+    m = ObservedMap(SPEC, MAPPING)
+    probs = np.full((3, 4, 4), 1.0 / 3, dtype=np.float32)
+    observed = np.zeros((4, 4), dtype=bool)
+    observed[:2] = True
+    m.fuse_window(slice(0, 4), slice(0, 4), probs, observed)
+    m.fuse_window(slice(1, 5), slice(0, 4), probs, observed)  # rows 1-2: row 1 again, row 2 new
+    assert m.observed_cells == np.count_nonzero(m.observed) == 12
+    assert m.observed_m2 == pytest.approx(12 * SPEC.cell_area)

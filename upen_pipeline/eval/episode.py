@@ -130,7 +130,7 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
         action = agent.act(obs, gt_pose=true_rel[-1])
         obs, _, terminated, truncated, _ = env.step(action)
         true_rel.append(between(start, env.true_pose()))
-        covered.append(metrics.coverage(agent.mapper.observed.observed, agent.spec.cell_area))
+        covered.append(agent.mapper.observed.observed_m2)
         if on_step is not None:
             on_step(t, agent, env)
         record.after_step(t, agent, env)
@@ -211,8 +211,7 @@ def progress_hook(progress: ProgressFn, task: str, total: int):
         if task == "pointnav":
             status = {"to goal": f"{env.ground_truth().geodesic_to_goal:.1f} m"}
         else:
-            covered = metrics.coverage(agent.mapper.observed.observed, agent.spec.cell_area)
-            status = {"coverage": f"{covered:.1f} m²"}
+            status = {"coverage": f"{agent.mapper.observed.observed_m2:.1f} m²"}
         progress(t, total, status)
 
     return on_step

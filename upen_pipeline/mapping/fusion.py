@@ -107,7 +107,13 @@ class ObservedMap:
         self.spec, self.config = global_spec, config
         self.logodds = np.zeros((3, *global_spec.shape), dtype=np.float32)
         self.observed = np.zeros(global_spec.shape, dtype=bool)
+        self.observed_cells = 0  # count of `observed`, kept by the one writer: no full-map count per step
         self.touched = _TouchedBox()
+
+    @property
+    def observed_m2(self) -> float:
+        """Area (m^2) of the cells observed so far (what exploration coverage counts)."""
+        return self.observed_cells * self.spec.cell_area
 
     def update(self, probs, observed, pose, order: int = 1) -> Window:
         """Fuse one egocentric projection (3, h, w) with its observed mask (h, w) taken at `pose`.
@@ -154,7 +160,9 @@ class ObservedMap:
             cells, normalized_log(q, 0), self.config.observation_weight, self.config.logodds_clamp, 0
         )
         window[:, hit] = cells
-        self.observed[rows, cols] |= hit
+        seen = self.observed[rows, cols]
+        self.observed_cells += int(np.count_nonzero(hit & ~seen))
+        seen |= hit
         self.touched.add(rows, cols)
 
     def probabilities(self, window: Window | None = None) -> np.ndarray:

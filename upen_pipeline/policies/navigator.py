@@ -84,8 +84,7 @@ class Navigator:
 
     def _stalled(self, mapper: Mapper, pose) -> bool:
         """This step completes a window without progress (see `ProgressMonitor`)."""
-        covered = np.count_nonzero(mapper.observed.observed) * mapper.spec.cell_area
-        return self.monitor.update(pose[:2], covered, self.controller.last_blocked)
+        return self.monitor.update(pose[:2], mapper.observed.observed_m2, self.controller.last_blocked)
 
     def _recover(self, mapper: Mapper, pose) -> None:
         """A stall: the short-term goal is unreachable in practice. The policy is told (so that it does
