@@ -21,6 +21,11 @@ def dequantise(q: torch.Tensor) -> torch.Tensor:
     return x / x.sum(dim=1, keepdim=True).clamp_min(1.0)
 
 
+def scene_of_samples(samples_per_shard: list[int]) -> np.ndarray:
+    """The scene (shard) index of every sample, the shards' samples in order (one shard per scene)."""
+    return np.repeat(np.arange(len(samples_per_shard)), samples_per_shard)
+
+
 class CropDataset:
     """The samples of a list of shards, held in memory as uint8."""
 
@@ -31,7 +36,7 @@ class CropDataset:
         self.inputs = torch.from_numpy(np.concatenate([s["inputs"] for s in shards]))
         self.gt = torch.from_numpy(np.concatenate([s["gt"] for s in shards]))
         self.observed = torch.from_numpy(np.concatenate([s["observed"] for s in shards]))
-        self.scene_of = np.repeat(np.arange(len(shards)), [len(s["gt"]) for s in shards])  # shard = scene
+        self.scene_of = scene_of_samples([len(s["gt"]) for s in shards])
 
     def __len__(self) -> int:
         return len(self.gt)

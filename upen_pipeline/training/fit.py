@@ -32,7 +32,7 @@ from upen_pipeline.training.checkpoint import (
     save_member_state,
 )
 from upen_pipeline.training.config import TrainConfig
-from upen_pipeline.training.dataset import NO_TARGET, CropDataset, mirror
+from upen_pipeline.training.dataset import NO_TARGET, CropDataset, mirror, scene_of_samples
 from upen_pipeline.training.shards import count_samples
 
 MIN_IMPROVEMENT = 1e-4  # validation-loss gain that counts as better (early stopping)
@@ -249,8 +249,9 @@ def train_ensemble(cfg: Config, tcfg: TrainConfig, train_paths: list[Path], val_
     members = cfg.predictor.members
     workers = max(1, min(tcfg.workers, members))
     budget_s = None if tcfg.max_minutes is None else tcfg.max_minutes * 60.0 * workers / members
-    n_train, n_val = count_samples(train_paths), count_samples(val_paths)
-    scene_of = np.repeat(np.arange(len(train_paths)), [count_samples([p]) for p in train_paths])
+    per_shard = [count_samples([p]) for p in train_paths]  # each shard's small `step` array, read once
+    n_train, n_val = sum(per_shard), count_samples(val_paths)
+    scene_of = scene_of_samples(per_shard)
     run = run_id(cfg, tcfg, fingerprint, n_train)
     checkpoints = [member_checkpoint(checkpoint_dir, k) for k in range(members)]
     wall_started = time.perf_counter()
