@@ -161,6 +161,11 @@ def uncertainty_peaks(variance: np.ndarray, spec: GridSpec, pose, k: int, floor:
     return goals
 
 
+def _random_scores(n: int, seed: int) -> list[float]:
+    """Scores of the upen-random ablation: positive, so they pass every gate, and in random order."""
+    return list(np.random.default_rng(seed).uniform(1e-3, 1.0, n))
+
+
 class _UpenPolicy(Policy):
     def __init__(self, params: UpenParams, robot_radius: float, occupied_threshold: float = 0.5):
         self.params, self.robot_radius, self.occupied_threshold = params, robot_radius, occupied_threshold
@@ -253,7 +258,7 @@ class UpenExplore(_UpenPolicy):
 
     def _scores(self, variance, paths, spec: GridSpec, seed: int) -> list[float]:
         if self.params.scores == "random":  # what the objective adds: the same candidates, ranked at random
-            return list(np.random.default_rng(seed).uniform(1e-3, 1.0, len(paths)))
+            return _random_scores(len(paths), seed)
         return [mean_along(variance, b, spec) for b in paths]
 
     def _far_scores(self, masses: list[float], paths, seed: int) -> list[float]:
@@ -261,7 +266,7 @@ class UpenExplore(_UpenPolicy):
         mass / (path length + 1 m)). The mean along the path, the local branches' score, would favour
         short paths into small pockets beside furniture over the large uncertain region beyond a door."""
         if self.params.scores == "random":
-            return list(np.random.default_rng(seed).uniform(1e-3, 1.0, len(paths)))
+            return _random_scores(len(paths), seed)
         return [m / (path_length(path) + 1.0) for m, path in zip(masses, paths, strict=True)]
 
     def _uncertain_places(self, space: GridPlanningSpace, variance, pose, seed: int,

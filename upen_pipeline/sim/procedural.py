@@ -21,7 +21,7 @@ from upen_pipeline.sim.furniture import NavigableTracker, furnish
 from upen_pipeline.sim.geodesic import clearance_cells
 from upen_pipeline.sim.lattice import Rect, box_metres, metres, rect_metres, tick_range, ticks, uniform_ticks
 from upen_pipeline.sim.rooms import Room, plan_rooms
-from upen_pipeline.sim.scene import Scene, rasterize_boxes
+from upen_pipeline.sim.scene import Scene, first_accepted, rasterize_boxes
 from upen_pipeline.sim.walls import DOOR_MARGIN, Door, adjacencies, choose_doors, interior, wall_rects
 
 _SLAB = 0.1  # floor / ceiling slab thickness (m)
@@ -59,11 +59,9 @@ def generate_scene(seed: int, config: SceneConfig | None = None, name: str | Non
     """
     config = config or SceneConfig()
     rng = np.random.default_rng(seed)
-    for attempt in range(1, _MAX_ATTEMPTS + 1):
-        scene = _try_generate(rng, config, name or f"seed:{seed}")
-        if scene is not None:
-            scene.metadata.update(seed=int(seed), attempts=attempt)
-            return scene
+    scene = first_accepted(lambda: _try_generate(rng, config, name or f"seed:{seed}"), _MAX_ATTEMPTS, seed)
+    if scene is not None:
+        return scene
     raise ValueError(
         f"scene '{name or seed}': no valid layout in {_MAX_ATTEMPTS} attempts; check the scene config "
         f"(free_area_m2={config.free_area_m2}, min_room_side={config.min_room_side})"

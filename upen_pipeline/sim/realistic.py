@@ -21,7 +21,7 @@ from upen_pipeline.sim.floorplans import mask_to_boxes
 from upen_pipeline.sim.geodesic import navigable_components, navigable_mask
 from upen_pipeline.sim.realistic_furniture import PIECES, Furnisher
 from upen_pipeline.sim.realistic_layout import Layout, draw_layout
-from upen_pipeline.sim.scene import Scene
+from upen_pipeline.sim.scene import Scene, first_accepted
 
 _SLAB = 0.1  # floor / ceiling slab thickness (m)
 _MAX_ATTEMPTS = 20
@@ -39,11 +39,9 @@ def generate_realistic_scene(seed: int, config: SceneConfig | None = None, name:
     config = config or SceneConfig()
     rng = np.random.default_rng(seed)
     label = name or f"seed:{seed}"
-    for attempt in range(1, _MAX_ATTEMPTS + 1):
-        scene = _try_generate(rng, config, label)
-        if scene is not None:
-            scene.metadata.update(seed=int(seed), attempts=attempt)
-            return scene
+    scene = first_accepted(lambda: _try_generate(rng, config, label), _MAX_ATTEMPTS, seed)
+    if scene is not None:
+        return scene
     raise ValueError(
         f"scene '{label}': no connected realistic layout in {_MAX_ATTEMPTS} attempts; check the scene config "
         f"(footprint_m2={config.footprint_m2}, door_width={config.door_width}, "

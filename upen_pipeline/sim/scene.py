@@ -6,6 +6,7 @@ the depth the agent sees and the ground truth it is scored against come from the
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -99,3 +100,14 @@ class Scene:
         gt[floor] = FREE
         gt[occupied] = OCCUPIED
         return gt, spec
+
+
+def first_accepted(draw: Callable[[], Scene | None], attempts: int, seed: int) -> Scene | None:
+    """Rejection sampling of a generator: the first scene `draw()` accepts within `attempts` tries,
+    with `seed` and the attempt count in its metadata; None when every draw was rejected."""
+    for attempt in range(1, attempts + 1):
+        scene = draw()
+        if scene is not None:
+            scene.metadata.update(seed=int(seed), attempts=attempt)
+            return scene
+    return None
