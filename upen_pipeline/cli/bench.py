@@ -39,12 +39,12 @@ def format_benchmark(results: dict, targets: list[dict]) -> str:
                     c["section"] == section and c["key"] == key for c in targets):
                 extra.append(f"| {section}: {key} (median) | {value['median']:.2f} | {value['p95']:.2f} "
                              "| | |")
-            elif isinstance(value, float) and _is_ratio(key):
+            elif isinstance(value, float) and _is_table_number(key):
                 extra.append(f"| {section}: {key} | {value:.3g} | | | |")
     return "\n".join(lines + extra)
 
 
-def _is_ratio(key: str) -> bool:
+def _is_table_number(key: str) -> bool:
     """The plain numbers worth a table row: ratios, rates, map memory and floor size."""
     return ("_vs_" in key or key.startswith("steps_per") or "amortised" in key or key.endswith("_mib")
             or key.startswith("footprint"))
