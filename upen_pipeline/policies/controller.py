@@ -4,7 +4,9 @@ Every step it solves a fast-marching distance field from the target over the cur
 map (in a window around the agent and the target, so it stays cheap), walks that field downhill to a
 waypoint a short way ahead, and turns until the waypoint is within half a turn step of the heading,
 else moves forward. Forward moves that do not move the agent mark a bump in front of it, so the next
-field routes around what the map did not show; repeated bumps trigger a backing-off turn.
+field routes around what the map did not show; repeated bumps trigger a backing-off turn. When the map
+and the bumps leave the robot no way out of where it stands, it feels for one (`probe`): it turns to
+the most open heading it has not yet tried from there and moves forward.
 """
 
 from __future__ import annotations
@@ -12,9 +14,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
 
 from upen_pipeline.actions import Action
 from upen_pipeline.geometry import GridSpec, wrap_angle
+from upen_pipeline.policies.probe import RAY_M, BlockedMoves, next_heading
 from upen_pipeline.policies.traversable import (
     clearance_radius,
     clearance_speed,
@@ -22,6 +26,8 @@ from upen_pipeline.policies.traversable import (
     geodesic_distance,
     obstacle_distance,
 )
+
+WEDGED_M = 0.4  # a robot whose free region (bumps included) reaches no farther than this is wedged
 
 _NEIGHBOURS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])
 
@@ -67,10 +73,13 @@ class Controller:
         self.last_pose: np.ndarray | None = None
         self.consecutive_bumps = 0
         self.last_blocked = False  # whether the last forward move was blocked (the progress monitor reads it)
-        self._escape: list[Action] = []
+        self._escape: list[Action] = []  # actions to take before the field again, last first
+        self.blocked_moves = BlockedMoves(self.config.bump_lifetime)
+        self.probes = 0  # headings tried to get out of a wedge
 
     def reset(self) -> None:
-        self._bumps, self.steps, self.escapes = [], 0, 0
+        self._bumps, self.steps, self.escapes, self.probes = [], 0, 0, 0
+        self.blocked_moves.clear()
         self.last_action, self.last_pose, self.consecutive_bumps, self._escape = None, None, 0, []
         self.last_blocked = False
 
@@ -90,6 +99,8 @@ class Controller:
                     [np.cos(self.last_pose[2]), np.sin(self.last_pose[2])]
                 )
                 self._mark_bump(ahead)
+                self.blocked_moves.add(self.steps, self.last_pose)
+                self._escape = []  # a probe's forward move was blocked: the next probe tries another way
         self.last_blocked = blocked
         self.consecutive_bumps = self.consecutive_bumps + 1 if blocked else 0
         if self.consecutive_bumps >= 3:
@@ -138,6 +149,9 @@ class Controller:
         if np.hypot(*(target_xy - pose[:2])) <= cfg.reach_tolerance:
             return ControlOutput(Action.STOP, reached=True, reachable=True)
         waypoint = self.waypoint(occupied, pose, target_xy, bounds)
+        if waypoint is None and self.wedged(occupied, pose):
+            self._escape = self._probe(occupied, pose)
+            return self._emit(self._escape.pop(), pose, reached=False, reachable=True)
         if waypoint is None:
             return ControlOutput(Action.STOP, reached=False, reachable=False)
         bearing = wrap_angle(np.arctan2(waypoint[1] - pose[1], waypoint[0] - pose[0]) - pose[2])
@@ -152,6 +166,45 @@ class Controller:
     def _emit(self, action: Action, pose, reached: bool, reachable: bool) -> ControlOutput:
         self.last_action = action
         return ControlOutput(action, reached=reached, reachable=reachable)
+
+    def _window(self, pose, half_m: float) -> tuple[slice, slice, np.ndarray]:
+        """A square window of the map `half_m` around the robot, and the robot's cell in it."""
+        rc, half = self.spec.world_to_cell(pose[:2]), int(np.ceil(half_m / self.spec.resolution))
+        lo, hi = np.maximum(rc - half, 0), np.minimum(rc + half + 1, self.spec.shape)
+        return slice(lo[0], hi[0]), slice(lo[1], hi[1]), rc - lo
+
+    def wedged(self, occupied: np.ndarray, pose) -> bool:
+        """Whether the map and the bumps leave the robot no way farther than WEDGED_M from where it is."""
+        res = self.spec.resolution
+        rows, cols, a = self._window(pose, 2 * WEDGED_M)
+        blocked = occupied[rows, cols] | self._bumps_in(rows, cols)
+        radius = clearance_radius(self.config.robot_radius, res) / res
+        free = free_space(blocked, radius, [a])
+        labels, _ = ndimage.label(free)
+        cells = np.argwhere(labels == labels[a[0], a[1]])
+        return bool(np.hypot(*(cells - a).T).max() * res < WEDGED_M)
+
+    def _probe(self, occupied: np.ndarray, pose) -> list[Action]:
+        """Turn to the heading to try, then two forward moves (the escape list, last action first)."""
+        cfg, spec = self.config, self.spec
+        rows, cols, _ = self._window(pose, RAY_M + 2 * cfg.robot_radius)
+        # Clearance (m) to the faces of what the observations show; the bumps are what failed.
+        clearance = (obstacle_distance(occupied[rows, cols]) - 0.5) * spec.resolution
+        origin = np.array([rows.start, cols.start])
+
+        def clearance_m(points):
+            rc = spec.world_to_cell(points) - origin
+            inside = np.all((rc >= 0) & (rc < clearance.shape), axis=1)
+            out = np.full(len(points), np.inf)
+            out[inside] = clearance[rc[inside, 0], rc[inside, 1]]
+            return out
+
+        heading = next_heading(pose, clearance_m, self.blocked_moves, self.steps, cfg.robot_radius,
+                               spec.resolution)
+        self.probes += 1
+        turns = int(round(wrap_angle(heading - pose[2]) / cfg.turn_rad))
+        side = Action.TURN_LEFT if turns > 0 else Action.TURN_RIGHT
+        return [Action.MOVE_FORWARD] * 2 + [side] * abs(turns)
 
     def waypoint(self, occupied: np.ndarray, pose: np.ndarray, target_xy: np.ndarray,
                  bounds: tuple[slice, slice] | None = None) -> np.ndarray | None:

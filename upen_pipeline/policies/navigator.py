@@ -73,7 +73,7 @@ class Navigator:
     def stats(self) -> dict:
         """What decided this episode's plans: replans per mode, and the policies' own counters."""
         return {"plan_modes": dict(sorted(self.plan_modes.items())), "stalls_detected": self.monitor.stalls,
-                **self.policy.stats()}
+                "wedge_probes": self.controller.probes, **self.policy.stats()}
 
     @staticmethod
     def _near(xy, pose, distance: float) -> bool:
