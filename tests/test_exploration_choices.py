@@ -55,3 +55,28 @@ def test_exploration_variance_of_free_ignores_wall_or_outside_disagreement(two_r
     assert np.mean(free[uncertain] == 0.0) == pytest.approx(0.5, abs=0.05)
     assert not view.void.any()
     assert np.allclose(free[uncertain & (free > 0)], occupied[uncertain & (free > 0)])
+
+
+def test_a_far_place_is_kept_until_it_is_seen_or_reached():
+    """Two uncertain regions beyond branch reach; the agent keeps going to the one it chose although
+    the other grows, and chooses anew once nothing near the first is uncertain."""
+    spec_shape = (100, 300)  # 5 x 15 m, the agent at (7.5, 2.5)
+    space = GridPlanningSpace(np.zeros(spec_shape, np.float32), (0.0, 0.0), RES, 0.18)
+    from upen_pipeline.geometry import GridSpec
+
+    spec = GridSpec((0.0, 0.0), RES, spec_shape)
+    variance = np.full(spec_shape, 0.001, np.float32)  # a little everywhere: the regions stand out
+    variance[40:60, 10:30] = 0.05  # west, 6 m away: the larger mass
+    variance[45:55, 270:280] = 0.05  # east, 6 m away
+    policy = UpenExplore(UpenParams(branch_length=1.0, min_uncertainty=0.5, planner="RRTConnect"), 0.18)
+    pose = np.array([7.5, 2.5, 0.0])
+    first = policy.explore(space, variance, pose, seed=0, spec=spec)
+    assert first.reason == "max mean uncertainty (far)" and first.path[-1][0] < 7.5  # west
+    variance[30:70, 250:290] = 0.05  # the east region grows past the west one's mass
+    kept = policy.explore(space, variance, pose, seed=1, spec=spec)
+    assert kept.reason == "max mean uncertainty (far, kept)" and kept.path[-1][0] < 7.5
+    variance[40:60, 10:30] = 0.001  # the west region has been seen
+    anew = policy.explore(space, variance, pose, seed=2, spec=spec)
+    assert anew.reason == "max mean uncertainty (far)" and anew.path[-1][0] > 7.5
+    policy.mark_unreachable(anew.stg)  # stuck on the way east: the place is given up too
+    assert policy.far_goal is None

@@ -134,15 +134,28 @@ def ucb_scores(member_occupancy: np.ndarray, paths: list[np.ndarray], spec: Grid
     return scores, parts
 
 
+def hot_threshold(variance: np.ndarray, floor: float) -> float:
+    """The variance above which a cell belongs to an uncertain region: the median of the positive
+    variances (what stands out of the map as it is now), never below `floor`."""
+    positive = variance[variance > 0]
+    return max(floor, float(np.quantile(positive, 0.5))) if positive.size else floor
+
+
+def still_uncertain(variance: np.ndarray, spec: GridSpec, xy, radius_m: float, floor: float) -> bool:
+    """Whether a cell within `radius_m` of `xy` still belongs to an uncertain region."""
+    rc, r = spec.world_to_cell(np.asarray(xy, dtype=float)), int(np.ceil(radius_m / spec.resolution))
+    lo, hi = np.maximum(rc - r, 0), np.minimum(rc + r + 1, variance.shape)
+    patch = variance[lo[0]:hi[0], lo[1]:hi[1]]
+    return bool(patch.size and patch.max() > hot_threshold(variance, floor))
+
+
 def uncertainty_peaks(variance: np.ndarray, spec: GridSpec, pose, k: int, floor: float,
                       space: GridPlanningSpace) -> list[tuple[np.ndarray, float]]:
     """Up to k (valid place, variance mass) of locally maximal uncertainty, one per uncertain region
     (largest region first); the mass is the region's summed variance."""
     from scipy import ndimage
 
-    positive = variance[variance > 0]
-    positive_median = float(np.quantile(positive, 0.5)) if positive.size else floor
-    hot = variance > max(floor, positive_median)
+    hot = variance > hot_threshold(variance, floor)
     labels, n = ndimage.label(hot, structure=np.ones((3, 3)))
     if n == 0:
         return []
@@ -203,8 +216,18 @@ class _UpenPolicy(Policy):
         return lambda si: build(si, cost_map, spec.origin_xy, spec.resolution)
 
 
+FAR_REACHED_M = 1.0  # a far place this near is in view: choose anew
+FAR_REGION_M = 0.5  # a far place stays worth going to while this near it something is still uncertain
+
+
 class UpenExplore(_UpenPolicy):
     """Paper Eq. 1: the goal-free branch of highest mean ensemble variance.
+
+    When no branch is informative, the agent goes to a far uncertain place, and keeps going there at
+    later replans (unless a branch is informative again) until it is near it, nothing near it is
+    uncertain any more, or it got stuck on the way. Choosing the far place anew at every replan made
+    the agent swing between two rooms: the regions' masses change as the map grows, and on `test:16`
+    the agent went back and forth between two places for 400 of its 1000 steps.
 
     Candidates are branches of one tree grown from the agent (`candidates_from` "tree") or paths to
     goals spread on a ring around it ("goals"), as `params.candidates_from` says ("auto": tree for the
@@ -216,6 +239,16 @@ class UpenExplore(_UpenPolicy):
     def __init__(self, params: UpenParams, robot_radius: float, occupied_threshold: float = 0.5):
         super().__init__(params, robot_radius, occupied_threshold)
         self.candidates_from = candidate_source(params.planner, params.candidates_from)
+        self.far_goal: np.ndarray | None = None  # the far place the agent is on its way to
+
+    def reset(self) -> None:
+        super().reset()
+        self.far_goal = None
+
+    def mark_unreachable(self, xy) -> None:
+        """Also gives up the far place: the agent got stuck on its way there."""
+        super().mark_unreachable(xy)
+        self.far_goal = None
 
     def stats(self) -> dict:
         """The objective, where the candidates came from and whether the planner is reproducible."""
@@ -269,9 +302,30 @@ class UpenExplore(_UpenPolicy):
             return _random_scores(len(paths), seed)
         return [m / (path_length(path) + 1.0) for m, path in zip(masses, paths, strict=True)]
 
+    def _kept_far_goal(self, space: GridPlanningSpace, variance, pose, seed: int, spec: GridSpec,
+                       deadline: float | None) -> Plan | None:
+        """The way to the far place chosen before, while it is still worth going to; else None."""
+        p, goal = self.params, self.far_goal
+        self.far_goal = None
+        if (goal is None or np.hypot(*(goal - pose[:2])) < FAR_REACHED_M
+                or not still_uncertain(variance, spec, goal, FAR_REGION_M, 0.0)):
+            return None
+        found = paths_to_goal(space, pose[:2], goal, k=1, planner=p.planner, seed=seed,
+                              max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
+                              params=p.planner_params, first_solution=True, deadline=deadline)
+        if not found:
+            return None
+        self.far_goal = goal
+        path = found[0].path
+        return Plan(stg=point_at_distance(path, p.stg_distance), path=path, candidates=[path],
+                    scores=[mean_along(variance, path, spec)], reason="max mean uncertainty (far, kept)")
+
     def _uncertain_places(self, space: GridPlanningSpace, variance, pose, seed: int,
                           spec: GridSpec, deadline: float | None) -> Plan | None:
         p = self.params
+        kept = self._kept_far_goal(space, variance, pose, seed, spec, deadline)
+        if kept is not None:
+            return kept
         # Far places are the most uncertain ones there are, however little: `min_uncertainty` decides
         # whether a local branch is informative, not whether anything is left to learn (with the branch
         # threshold here too the agent fell back to frontiers: 73 instead of 116 m^2 on test:16, T = 1000).
@@ -294,6 +348,7 @@ class UpenExplore(_UpenPolicy):
         best = int(np.argmax(scores))
         if not scores[best] > 0.0:
             return None  # nothing uncertain anywhere reachable: the caller falls back to frontiers
+        self.far_goal = paths[best][-1]
         return Plan(stg=point_at_distance(paths[best], p.stg_distance), path=paths[best], candidates=paths,
                     scores=scores, reason="max mean uncertainty (far)")
 
