@@ -80,3 +80,20 @@ def test_a_far_place_is_kept_until_it_is_seen_or_reached():
     assert anew.reason == "max mean uncertainty (far)" and anew.path[-1][0] > 7.5
     policy.mark_unreachable(anew.stg)  # stuck on the way east: the place is given up too
     assert policy.far_goal is None
+
+
+def test_a_far_place_is_looked_at_from_where_the_camera_sees_its_floor():
+    from upen_pipeline.geometry import GridSpec
+
+    shape = (100, 300)
+    space = GridPlanningSpace(np.zeros(shape, np.float32), (0.0, 0.0), RES, 0.18)
+    spec = GridSpec((0.0, 0.0), RES, shape)
+    variance = np.full(shape, 0.001, np.float32)
+    variance[45:55, 155:165] = 0.05  # a pocket 0.5 m from the agent: in the blind zone
+    variance[45:55, 205:215] = 0.02  # a smaller mass 3 m away
+    params = UpenParams(branch_length=1.0, min_uncertainty=0.5, planner="RRTConnect", view_near_m=1.25)
+    plan = UpenExplore(params, 0.18).explore(space, variance, np.array([7.5, 2.5, 0.0]), seed=0, spec=spec)
+    assert plan.reason == "max mean uncertainty (far)"
+    place = plan.path[-1]
+    assert place[0] > 9.5  # the pocket beside the agent is not chosen
+    assert np.hypot(*(plan.stg - place)) >= 1.25 - 1e-6  # the short-term goal stops short of the place

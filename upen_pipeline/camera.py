@@ -39,3 +39,11 @@ def world_from_robot(pose) -> np.ndarray:
 def world_from_camera(pose, height: float) -> np.ndarray:
     """Camera pose in the world for a robot at `pose` = (x, y, yaw)."""
     return world_from_robot(pose) @ robot_from_camera(height)
+
+
+def nearest_floor_seen(width: int, height: int, hfov_deg: float, camera_height: float) -> float:
+    """Distance (m) ahead of the robot of the nearest floor point in view (the lowest pixel row's ray):
+    the floor nearer than this is never seen from where the robot stands."""
+    K = intrinsics(width, height, hfov_deg)
+    lowest = (height - 0.5 - K[1, 2]) / K[1, 1]  # tan of the lowest ray's angle below the axis
+    return float(camera_height / lowest)

@@ -33,6 +33,7 @@ from planners import (
     risk_length_objective,
     share_of_deadline,
 )
+from upen_pipeline.camera import nearest_floor_seen
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.policies.plan import Plan
 from upen_pipeline.policies.policy import Policy
@@ -60,6 +61,7 @@ class UpenParams:
     planner_params: dict = field(default_factory=dict)  # OMPL parameters by name, set after range, goal bias
     candidates_from: str = "auto"  # exploration candidates: "tree", "goals" or "auto" (tree where it grows)
     variance_of: str = "free"  # exploration's uncertainty map: variance of P(free) or of P(occupied)
+    view_near_m: float = 1.25  # the floor nearer than this is out of the camera's view
 
     @classmethod
     def from_config(cls, config, **overrides) -> UpenParams:
@@ -68,7 +70,7 @@ class UpenParams:
         `overrides` are a method's own (upen-occ: a1 = a2 = 0). A planner that cannot be made as
         configured (name, OMPL parameters, candidates_from) is a one-line ValueError here.
         """
-        p, policy = config.planner, config.policy
+        p, policy, s = config.planner, config.policy, config.sensor
         check_planner(p.name, p.params, p.candidates_from)
         values = {
             "a1": policy.a1, "a2": policy.a2, "candidates": p.candidates, "planner": p.name,
@@ -78,6 +80,7 @@ class UpenParams:
             "replan_budget": p.replan_budget, "objective": resolve_objective(p.objective, p.name),
             "explore_far": policy.explore_far, "variance_of": policy.explore_variance_of,
             "planner_params": dict(p.params), "candidates_from": p.candidates_from,
+            "view_near_m": nearest_floor_seen(s.width, s.height, s.hfov_deg, s.camera_height),
         }
         return cls(**{**values, **overrides})
 
@@ -216,18 +219,21 @@ class _UpenPolicy(Policy):
         return lambda si: build(si, cost_map, spec.origin_xy, spec.resolution)
 
 
-FAR_REACHED_M = 1.0  # a far place this near is in view: choose anew
 FAR_REGION_M = 0.5  # a far place stays worth going to while this near it something is still uncertain
 
 
 class UpenExplore(_UpenPolicy):
     """Paper Eq. 1: the goal-free branch of highest mean ensemble variance.
 
-    When no branch is informative, the agent goes to a far uncertain place, and keeps going there at
-    later replans (unless a branch is informative again) until it is near it, nothing near it is
-    uncertain any more, or it got stuck on the way. Choosing the far place anew at every replan made
-    the agent swing between two rooms: the regions' masses change as the map grows, and on `test:16`
-    the agent went back and forth between two places for 400 of its 1000 steps.
+    When no branch is informative, the agent goes to look at a far uncertain place, and keeps going
+    there at later replans (unless a branch is informative again) until it is in view, nothing near
+    it is uncertain any more, or it got stuck on the way. Choosing the far place anew at every replan
+    made the agent swing between two rooms: the regions' masses change as the map grows, and on
+    `test:16` the agent went back and forth between two places for 400 of its 1000 steps.
+
+    A place is looked at, not driven onto: the camera never sees the floor nearer than `view_near_m`
+    (1.25 m), so the short-term goal stops that much before the place, and places nearer than that are
+    not chosen (standing on an uncertain pocket beside furniture shows nothing of it).
 
     Candidates are branches of one tree grown from the agent (`candidates_from` "tree") or paths to
     goals spread on a ring around it ("goals"), as `params.candidates_from` says ("auto": tree for the
@@ -302,12 +308,18 @@ class UpenExplore(_UpenPolicy):
             return _random_scores(len(paths), seed)
         return [m / (path_length(path) + 1.0) for m, path in zip(masses, paths, strict=True)]
 
+    def _viewpoint(self, path: np.ndarray) -> np.ndarray:
+        """The short-term goal on the way to a far place: `stg_distance` along the path, but never
+        nearer to the place than the camera sees the floor."""
+        p = self.params
+        return point_at_distance(path, min(p.stg_distance, max(path_length(path) - p.view_near_m, p.range_m)))
+
     def _kept_far_goal(self, space: GridPlanningSpace, variance, pose, seed: int, spec: GridSpec,
                        deadline: float | None) -> Plan | None:
         """The way to the far place chosen before, while it is still worth going to; else None."""
         p, goal = self.params, self.far_goal
         self.far_goal = None
-        if (goal is None or np.hypot(*(goal - pose[:2])) < FAR_REACHED_M
+        if (goal is None or np.hypot(*(goal - pose[:2])) < p.view_near_m + p.range_m
                 or not still_uncertain(variance, spec, goal, FAR_REGION_M, 0.0)):
             return None
         found = paths_to_goal(space, pose[:2], goal, k=1, planner=p.planner, seed=seed,
@@ -317,7 +329,7 @@ class UpenExplore(_UpenPolicy):
             return None
         self.far_goal = goal
         path = found[0].path
-        return Plan(stg=point_at_distance(path, p.stg_distance), path=path, candidates=[path],
+        return Plan(stg=self._viewpoint(path), path=path, candidates=[path],
                     scores=[mean_along(variance, path, spec)], reason="max mean uncertainty (far, kept)")
 
     def _uncertain_places(self, space: GridPlanningSpace, variance, pose, seed: int,
@@ -329,7 +341,8 @@ class UpenExplore(_UpenPolicy):
         # Far places are the most uncertain ones there are, however little: `min_uncertainty` decides
         # whether a local branch is informative, not whether anything is left to learn (with the branch
         # threshold here too the agent fell back to frontiers: 73 instead of 116 m^2 on test:16, T = 1000).
-        goals = uncertainty_peaks(variance, spec, pose, p.candidates, 0.0, space)
+        peaks = uncertainty_peaks(variance, spec, pose, p.candidates, 0.0, space)
+        goals = [(goal, mass) for goal, mass in peaks if np.hypot(*(goal - pose[:2])) >= p.view_near_m]
         paths, masses = [], []
         for i, (goal, mass) in enumerate(goals):
             # A far path is the way to a place its score already chose among the others: an optimising
@@ -349,7 +362,7 @@ class UpenExplore(_UpenPolicy):
         if not scores[best] > 0.0:
             return None  # nothing uncertain anywhere reachable: the caller falls back to frontiers
         self.far_goal = paths[best][-1]
-        return Plan(stg=point_at_distance(paths[best], p.stg_distance), path=paths[best], candidates=paths,
+        return Plan(stg=self._viewpoint(paths[best]), path=paths[best], candidates=paths,
                     scores=scores, reason="max mean uncertainty (far)")
 
 
