@@ -60,6 +60,9 @@ def test_wedged_only_when_the_bumps_close_every_way():
     rr, cc = np.ogrid[: SPEC.shape[0], : SPEC.shape[1]]
     ring[np.abs(np.hypot(rr - 50, cc - 50) - 7) < 1] = True  # obstacles all round at 0.35 m
     assert controller.wedged(ring, pose)
+    assert controller.unwedge(occupied, pose) is None  # free to move: nothing to feel for
+    first = controller.unwedge(ring, pose)  # (also without a plan) it turns to a heading to try
+    assert first in (Action.TURN_LEFT, Action.TURN_RIGHT, Action.MOVE_FORWARD) and controller.probes == 1
 
 
 def test_the_next_heading_skips_what_was_blocked_from_here_and_prefers_open_ones():

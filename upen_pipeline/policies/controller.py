@@ -149,10 +149,10 @@ class Controller:
         if np.hypot(*(target_xy - pose[:2])) <= cfg.reach_tolerance:
             return ControlOutput(Action.STOP, reached=True, reachable=True)
         waypoint = self.waypoint(occupied, pose, target_xy, bounds)
-        if waypoint is None and self.wedged(occupied, pose):
-            self._escape = self._probe(occupied, pose)
-            return self._emit(self._escape.pop(), pose, reached=False, reachable=True)
         if waypoint is None:
+            action = self.unwedge(occupied, pose)
+            if action is not None:
+                return ControlOutput(action, reached=False, reachable=True)
             return ControlOutput(Action.STOP, reached=False, reachable=False)
         bearing = wrap_angle(np.arctan2(waypoint[1] - pose[1], waypoint[0] - pose[0]) - pose[2])
         if abs(bearing) > cfg.turn_rad / 2:
@@ -166,6 +166,15 @@ class Controller:
     def _emit(self, action: Action, pose, reached: bool, reachable: bool) -> ControlOutput:
         self.last_action = action
         return ControlOutput(action, reached=reached, reachable=reachable)
+
+    def unwedge(self, occupied: np.ndarray, pose) -> Action | None:
+        """The next action feeling for a way out when the robot is wedged (or one under way); else None.
+        Also for a robot without a goal: wedged, no planner finds a valid place to start from."""
+        if not self._escape:
+            if not self.wedged(occupied, pose):
+                return None
+            self._escape = self._probe(occupied, pose)
+        return self._emit(self._escape.pop(), pose, reached=False, reachable=True).action
 
     def _window(self, pose, half_m: float) -> tuple[slice, slice, np.ndarray]:
         """A square window of the map `half_m` around the robot, and the robot's cell in it."""

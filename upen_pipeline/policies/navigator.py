@@ -122,8 +122,8 @@ class Navigator:
         goal_distance = np.hypot(*(self.goal - pose[:2])) if self.goal is not None else np.inf
         if goal_distance <= self.config.policy.success_radius * 0.75:
             return Action.STOP
-        if self.plan is None:
-            return Action.TURN_LEFT  # look around until something can be planned
+        if self.plan is None:  # look around until something can be planned, or feel for a way out
+            return self.controller.unwedge(mapper.occupied, pose) or Action.TURN_LEFT
         target = self.goal if goal_distance < self.config.policy.stg_distance else self.plan.stg
         bounds = mapper.planning_window(pose, self.goal)
         out = self.controller.act(mapper.occupied, pose, target, bounds)
