@@ -97,3 +97,21 @@ def test_a_far_place_is_looked_at_from_where_the_camera_sees_its_floor():
     place = plan.path[-1]
     assert place[0] > 9.5  # the pocket beside the agent is not chosen
     assert np.hypot(*(plan.stg - place)) >= 1.25 - 1e-6  # the short-term goal stops short of the place
+
+
+def test_a_far_place_once_in_view_is_not_chosen_again_while_it_stays_uncertain():
+    from upen_pipeline.geometry import GridSpec
+
+    shape = (100, 300)
+    space = GridPlanningSpace(np.zeros(shape, np.float32), (0.0, 0.0), RES, 0.18)
+    spec = GridSpec((0.0, 0.0), RES, shape)
+    variance = np.full(shape, 0.001, np.float32)
+    variance[40:60, 10:30] = 0.05  # west (the larger mass): floor behind furniture, say
+    variance[45:55, 270:280] = 0.05  # east
+    policy = UpenExplore(UpenParams(branch_length=1.0, min_uncertainty=0.5, planner="RRTConnect"), 0.18)
+    first = policy.explore(space, variance, np.array([7.5, 2.5, 0.0]), seed=0, spec=spec)
+    assert first.path[-1][0] < 7.5
+    near_west = np.array([2.0, 2.5, np.pi])  # the agent has come within view of the west place
+    after = policy.explore(space, variance, near_west, seed=1, spec=spec)
+    assert after.reason == "max mean uncertainty (far)" and after.path[-1][0] > 7.5  # east, though west
+    assert not policy.looked_at.allows(first.path[-1])  # is as uncertain as before

@@ -220,6 +220,7 @@ class _UpenPolicy(Policy):
 
 
 FAR_REGION_M = 0.5  # a far place stays worth going to while this near it something is still uncertain
+LOOKED_AT_M = 1.0  # a place this near one the agent has looked at is not a far place again
 
 
 class UpenExplore(_UpenPolicy):
@@ -233,7 +234,10 @@ class UpenExplore(_UpenPolicy):
 
     A place is looked at, not driven onto: the camera never sees the floor nearer than `view_near_m`
     (1.25 m), so the short-term goal stops that much before the place, and places nearer than that are
-    not chosen (standing on an uncertain pocket beside furniture shows nothing of it).
+    not chosen (standing on an uncertain pocket beside furniture shows nothing of it). A place looked
+    at is not chosen again: what stays uncertain after a look (floor behind and under furniture) drew
+    the agent back to the same pockets of one room for 600 of 1000 steps on `test:1`, while the
+    members agreed the hall beyond its door was free.
 
     Candidates are branches of one tree grown from the agent (`candidates_from` "tree") or paths to
     goals spread on a ring around it ("goals"), as `params.candidates_from` says ("auto": tree for the
@@ -246,10 +250,12 @@ class UpenExplore(_UpenPolicy):
         super().__init__(params, robot_radius, occupied_threshold)
         self.candidates_from = candidate_source(params.planner, params.candidates_from)
         self.far_goal: np.ndarray | None = None  # the far place the agent is on its way to
+        self.looked_at = UnreachablePlaces(LOOKED_AT_M)  # far places the agent has been in view of
 
     def reset(self) -> None:
         super().reset()
         self.far_goal = None
+        self.looked_at.clear()
 
     def mark_unreachable(self, xy) -> None:
         """Also gives up the far place: the agent got stuck on its way there."""
@@ -319,8 +325,12 @@ class UpenExplore(_UpenPolicy):
         """The way to the far place chosen before, while it is still worth going to; else None."""
         p, goal = self.params, self.far_goal
         self.far_goal = None
-        if (goal is None or np.hypot(*(goal - pose[:2])) < p.view_near_m + p.range_m
-                or not still_uncertain(variance, spec, goal, FAR_REGION_M, 0.0)):
+        if goal is None:
+            return None
+        if np.hypot(*(goal - pose[:2])) < p.view_near_m + p.range_m:
+            self.looked_at.add(goal)  # in view now: the next replan chooses anew
+            return None
+        if not still_uncertain(variance, spec, goal, FAR_REGION_M, 0.0):
             return None
         found = paths_to_goal(space, pose[:2], goal, k=1, planner=p.planner, seed=seed,
                               max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
@@ -341,8 +351,10 @@ class UpenExplore(_UpenPolicy):
         # Far places are the most uncertain ones there are, however little: `min_uncertainty` decides
         # whether a local branch is informative, not whether anything is left to learn (with the branch
         # threshold here too the agent fell back to frontiers: 73 instead of 116 m^2 on test:16, T = 1000).
-        peaks = uncertainty_peaks(variance, spec, pose, p.candidates, 0.0, space)
-        goals = [(goal, mass) for goal, mass in peaks if np.hypot(*(goal - pose[:2])) >= p.view_near_m]
+        peaks = uncertainty_peaks(variance, spec, pose, 3 * p.candidates, 0.0, space)
+        goals = [(goal, mass) for goal, mass in peaks
+                 if np.hypot(*(goal - pose[:2])) >= p.view_near_m and self.looked_at.allows(goal)]
+        goals = goals[:p.candidates]
         paths, masses = [], []
         for i, (goal, mass) in enumerate(goals):
             # A far path is the way to a place its score already chose among the others: an optimising
