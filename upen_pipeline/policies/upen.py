@@ -320,6 +320,21 @@ class UpenExplore(_UpenPolicy):
         p = self.params
         return point_at_distance(path, min(p.stg_distance, max(path_length(path) - p.view_near_m, p.range_m)))
 
+    def _worth_a_look(self, variance: np.ndarray, spec: GridSpec, pose) -> np.ndarray:
+        """The variance of the places a far plan may look at: none within the camera's blind zone round
+        the agent, nor near the places it has looked at (the rest of a region still counts, and its peak
+        moves out of them)."""
+        out = variance.copy()
+        for xy, radius in [(pose[:2], self.params.view_near_m),
+                           *((q, self.looked_at.radius) for q in self.looked_at.points)]:
+            centre, r = spec.world_to_continuous(np.asarray(xy, dtype=float)) - 0.5, radius / spec.resolution
+            lo = np.clip(np.floor(centre - r).astype(int), 0, out.shape)
+            hi = np.clip(np.ceil(centre + r).astype(int) + 1, 0, out.shape)
+            rows, cols = np.ogrid[lo[0]:hi[0], lo[1]:hi[1]]
+            disk = (rows - centre[0]) ** 2 + (cols - centre[1]) ** 2 < r**2
+            out[lo[0]:hi[0], lo[1]:hi[1]][disk] = 0.0
+        return out
+
     def _kept_far_goal(self, space: GridPlanningSpace, variance, pose, seed: int, spec: GridSpec,
                        deadline: float | None) -> Plan | None:
         """The way to the far place chosen before, while it is still worth going to; else None."""
@@ -351,10 +366,8 @@ class UpenExplore(_UpenPolicy):
         # Far places are the most uncertain ones there are, however little: `min_uncertainty` decides
         # whether a local branch is informative, not whether anything is left to learn (with the branch
         # threshold here too the agent fell back to frontiers: 73 instead of 116 m^2 on test:16, T = 1000).
-        peaks = uncertainty_peaks(variance, spec, pose, 3 * p.candidates, 0.0, space)
-        goals = [(goal, mass) for goal, mass in peaks
-                 if np.hypot(*(goal - pose[:2])) >= p.view_near_m and self.looked_at.allows(goal)]
-        goals = goals[:p.candidates]
+        worth = self._worth_a_look(variance, spec, pose)
+        goals = uncertainty_peaks(worth, spec, pose, p.candidates, 0.0, space)
         paths, masses = [], []
         for i, (goal, mass) in enumerate(goals):
             # A far path is the way to a place its score already chose among the others: an optimising
