@@ -38,6 +38,7 @@ from upen_pipeline.geometry import GridSpec
 from upen_pipeline.policies.plan import Plan
 from upen_pipeline.policies.policy import Policy
 from upen_pipeline.policies.progress import UnreachablePlaces
+from upen_pipeline.policies.uncertain_places import still_uncertain, uncertainty_peaks, without_disks
 
 
 @dataclass
@@ -135,46 +136,6 @@ def ucb_scores(member_occupancy: np.ndarray, paths: list[np.ndarray], spec: Grid
         scores.append(mu - p.a1 * sigma + p.a2 * d)
         parts.append((mu, sigma, d))
     return scores, parts
-
-
-def hot_threshold(variance: np.ndarray, floor: float) -> float:
-    """The variance above which a cell belongs to an uncertain region: the median of the positive
-    variances (what stands out of the map as it is now), never below `floor`."""
-    positive = variance[variance > 0]
-    return max(floor, float(np.quantile(positive, 0.5))) if positive.size else floor
-
-
-def still_uncertain(variance: np.ndarray, spec: GridSpec, xy, radius_m: float, floor: float) -> bool:
-    """Whether a cell within `radius_m` of `xy` still belongs to an uncertain region."""
-    rc, r = spec.world_to_cell(np.asarray(xy, dtype=float)), int(np.ceil(radius_m / spec.resolution))
-    lo, hi = np.maximum(rc - r, 0), np.minimum(rc + r + 1, variance.shape)
-    patch = variance[lo[0]:hi[0], lo[1]:hi[1]]
-    return bool(patch.size and patch.max() > hot_threshold(variance, floor))
-
-
-def uncertainty_peaks(variance: np.ndarray, spec: GridSpec, pose, k: int, floor: float,
-                      space: GridPlanningSpace) -> list[tuple[np.ndarray, float]]:
-    """Up to k (valid place, variance mass) of locally maximal uncertainty, one per uncertain region
-    (largest region first); the mass is the region's summed variance."""
-    from scipy import ndimage
-
-    hot = variance > hot_threshold(variance, floor)
-    labels, n = ndimage.label(hot, structure=np.ones((3, 3)))
-    if n == 0:
-        return []
-    index = np.arange(1, n + 1)
-    sizes = ndimage.sum(hot, labels, index=index)
-    masses = ndimage.sum(variance, labels, index=index)
-    peaks = ndimage.maximum_position(variance, labels, index=index)
-    goals = []
-    for i in np.argsort(-sizes, kind="stable"):
-        xy = spec.cell_to_world(np.array(peaks[i]))
-        snapped = space.nearest_valid(xy, 0.5)
-        if snapped is not None:
-            goals.append((snapped, float(masses[i])))
-        if len(goals) == k:
-            break
-    return goals
 
 
 def _random_scores(n: int, seed: int) -> list[float]:
@@ -324,16 +285,9 @@ class UpenExplore(_UpenPolicy):
         """The variance of the places a far plan may look at: none within the camera's blind zone round
         the agent, nor near the places it has looked at (the rest of a region still counts, and its peak
         moves out of them)."""
-        out = variance.copy()
-        for xy, radius in [(pose[:2], self.params.view_near_m),
-                           *((q, self.looked_at.radius) for q in self.looked_at.points)]:
-            centre, r = spec.world_to_continuous(np.asarray(xy, dtype=float)) - 0.5, radius / spec.resolution
-            lo = np.clip(np.floor(centre - r).astype(int), 0, out.shape)
-            hi = np.clip(np.ceil(centre + r).astype(int) + 1, 0, out.shape)
-            rows, cols = np.ogrid[lo[0]:hi[0], lo[1]:hi[1]]
-            disk = (rows - centre[0]) ** 2 + (cols - centre[1]) ** 2 < r**2
-            out[lo[0]:hi[0], lo[1]:hi[1]][disk] = 0.0
-        return out
+        looked_at = [(q, self.looked_at.radius) for q in self.looked_at.points]
+        disks = [(pose[:2], self.params.view_near_m), *looked_at]
+        return without_disks(variance, spec, disks)
 
     def _kept_far_goal(self, space: GridPlanningSpace, variance, pose, seed: int, spec: GridSpec,
                        deadline: float | None) -> Plan | None:
