@@ -267,3 +267,20 @@ def test_the_navigator_plans_with_the_controllers_bumps():
     view = navigator._view(mapper, whole(mapper))
     ahead = mapper.spec.world_to_cell([0.26, 0.0])
     assert view.occupied[ahead[0], ahead[1]] and not mapper.occupied[ahead[0], ahead[1]]
+
+
+def test_a_wedge_marks_the_goal_that_led_the_robot_there_unreachable():
+    config = small_config("policy.method=fbe-observed")
+    mapper = Mapper(config)
+    free_square(mapper, 2.0)
+    navigator = Navigator(config, "explore", make_policy(config, "explore"), mapper.spec)
+    navigator.reset()
+    pose, timer = np.zeros(3), StepTimer()
+    navigator.act(mapper, pose, timer)
+    stg = navigator.plan.stg.copy()
+    for angle in np.linspace(0.0, 2 * np.pi, 16, endpoint=False):  # bumps all round: wedged
+        navigator.controller._mark_bump(0.3 * np.array([np.cos(angle), np.sin(angle)]))
+    navigator.act(mapper, pose, timer)
+    assert navigator.controller.probes == 1 and navigator.stats()["wedge_probes"] == 1
+    frontier = navigator.policy.policies[0]
+    assert not frontier.blacklist.allows(stg[None])[0]

@@ -47,6 +47,8 @@ class Navigator:
         self.monitor.reset()
         self.goal = None if goal is None else np.asarray(goal, dtype=float)
         self.plan: Plan | None = None
+        self.last_stg: np.ndarray | None = None  # the short-term goal of the last plan there was
+        self.probes_seen = 0  # the controller's wedge probes already answered
         self.since_plan, self.plans_made, self.plan_failures = 0, 0, 0
         self.plan_ms: list[float] = []  # every planning call, the ones stuck control triggers included
         self.plan_modes: Counter = Counter()  # which mode (plan reason) decided each replan
@@ -66,9 +68,21 @@ class Navigator:
                 self._replan(mapper, pose)
                 t = timer.add("planning", t)
         action = self._control(mapper, pose)
+        self._notice_wedge()
         timer.add("control", t)
         self.since_plan += 1
         return action
+
+    def _notice_wedge(self) -> None:
+        """The controller has started feeling its way out of a wedge: the goal that led the robot there
+        is unreachable in practice (unless it is the final goal). Left choosable, it drew the robot back
+        into the same spot beside a table as soon as it got out (`test:17`: 250 steps)."""
+        if self.controller.probes == self.probes_seen:
+            return
+        self.probes_seen = self.controller.probes
+        if self.last_stg is not None and (self.goal is None
+                                          or np.hypot(*(self.last_stg - self.goal)) >= UNREACHABLE_RADIUS_M):
+            self.policy.mark_unreachable(self.last_stg)
 
     def stats(self) -> dict:
         """What decided this episode's plans: replans per mode, and the policies' own counters."""
@@ -100,6 +114,8 @@ class Navigator:
         self.plans_made += 1
         self.plan = self.plan_with(self.policy, mapper, pose)
         self.since_plan = 0
+        if self.plan is not None:
+            self.last_stg = self.plan.stg
         reason = self.plan.reason if self.plan is not None else "no plan"
         self.plan_modes[f"{trigger}: {reason}" if trigger else reason] += 1
         if self.plan is None or getattr(self.plan.source, "last_resort", False):
@@ -152,7 +168,7 @@ class Navigator:
             plan = escape.plan(self._view(mapper, bounds), pose, self.goal, self._seed())
             if plan is not None:
                 plan.source = escape
-                self.plan = plan
+                self.plan, self.last_stg = plan, plan.stg
                 self.plan_modes[f"escape: {plan.reason}"] += 1
                 out = self.controller.act(mapper.occupied, pose, self.plan.stg, bounds)
         return Action.TURN_LEFT if out.action == Action.STOP else out.action
