@@ -115,17 +115,3 @@ def test_a_far_place_once_in_view_is_not_chosen_again_while_it_stays_uncertain()
     after = policy.explore(space, variance, near_west, seed=1, spec=spec)
     assert after.reason == "max mean uncertainty (far)" and after.path[-1][0] > 7.5  # east, though west
     assert not policy.looked_at.allows(first.path[-1])  # is as uncertain as before
-
-
-def test_the_rest_of_a_region_looked_at_in_part_is_still_worth_a_look():
-    from upen_pipeline.geometry import GridSpec
-
-    shape = (100, 300)
-    spec = GridSpec((0.0, 0.0), RES, shape)
-    variance = np.full(shape, 0.001, np.float32)
-    variance[45:55, 20:120] = 0.05  # a 5 m long uncertain strip, x from 1 to 6 m
-    policy = UpenExplore(UpenParams(), 0.18)
-    policy.looked_at.add([1.5, 2.5])  # its west end has been in view
-    worth = policy._worth_a_look(variance, spec, np.array([12.0, 2.5, 0.0]))
-    assert worth[50, 30] == 0.0 and worth[50, 100] == variance[50, 100]  # only the end looked at is out
-    assert worth[50, 230] == 0.0 and worth[50, 200] == variance[50, 200]  # and the agent's blind zone

@@ -1,5 +1,5 @@
-"""Where the uncertainty is: regions of high ensemble variance, their peaks and masses, and masking
-out the places not worth a look (UPEN exploration's far mode reads these)."""
+"""Where the uncertainty is: regions of high ensemble variance, their peaks and masses (UPEN
+exploration's far mode reads these)."""
 
 from __future__ import annotations
 
@@ -46,15 +46,3 @@ def uncertainty_peaks(variance: np.ndarray, spec: GridSpec, pose, k: int, floor:
         if len(goals) == k:
             break
     return goals
-
-
-def without_disks(variance: np.ndarray, spec: GridSpec, disks) -> np.ndarray:
-    """A copy of `variance` that is 0 within each (xy, radius m) of `disks`."""
-    out = variance.copy()
-    for xy, radius in disks:
-        centre, r = spec.world_to_continuous(np.asarray(xy, dtype=float)) - 0.5, radius / spec.resolution
-        lo = np.clip(np.floor(centre - r).astype(int), 0, out.shape)
-        hi = np.clip(np.ceil(centre + r).astype(int) + 1, 0, out.shape)
-        rows, cols = np.ogrid[lo[0]:hi[0], lo[1]:hi[1]]
-        out[lo[0]:hi[0], lo[1]:hi[1]][(rows - centre[0]) ** 2 + (cols - centre[1]) ** 2 < r**2] = 0.0
-    return out

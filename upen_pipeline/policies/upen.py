@@ -38,7 +38,7 @@ from upen_pipeline.geometry import GridSpec
 from upen_pipeline.policies.plan import Plan
 from upen_pipeline.policies.policy import Policy
 from upen_pipeline.policies.progress import UnreachablePlaces
-from upen_pipeline.policies.uncertain_places import still_uncertain, uncertainty_peaks, without_disks
+from upen_pipeline.policies.uncertain_places import still_uncertain, uncertainty_peaks
 
 
 @dataclass
@@ -281,14 +281,6 @@ class UpenExplore(_UpenPolicy):
         p = self.params
         return point_at_distance(path, min(p.stg_distance, max(path_length(path) - p.view_near_m, p.range_m)))
 
-    def _worth_a_look(self, variance: np.ndarray, spec: GridSpec, pose) -> np.ndarray:
-        """The variance of the places a far plan may look at: none within the camera's blind zone round
-        the agent, nor near the places it has looked at (the rest of a region still counts, and its peak
-        moves out of them)."""
-        looked_at = [(q, self.looked_at.radius) for q in self.looked_at.points]
-        disks = [(pose[:2], self.params.view_near_m), *looked_at]
-        return without_disks(variance, spec, disks)
-
     def _kept_far_goal(self, space: GridPlanningSpace, variance, pose, seed: int, spec: GridSpec,
                        deadline: float | None) -> Plan | None:
         """The way to the far place chosen before, while it is still worth going to; else None."""
@@ -320,8 +312,13 @@ class UpenExplore(_UpenPolicy):
         # Far places are the most uncertain ones there are, however little: `min_uncertainty` decides
         # whether a local branch is informative, not whether anything is left to learn (with the branch
         # threshold here too the agent fell back to frontiers: 73 instead of 116 m^2 on test:16, T = 1000).
-        worth = self._worth_a_look(variance, spec, pose)
-        goals = uncertainty_peaks(worth, spec, pose, p.candidates, 0.0, space)
+        # A region whose most uncertain place is in the blind zone, or has been in view (the look left it
+        # uncertain), stays out: going there shows nothing new. (Masking only the blind zone, so that the
+        # rest of such a region still counted, kept the agent circling one room's pockets on `test:1`.)
+        peaks = uncertainty_peaks(variance, spec, pose, 3 * p.candidates, 0.0, space)
+        goals = [(goal, mass) for goal, mass in peaks
+                 if np.hypot(*(goal - pose[:2])) >= p.view_near_m and self.looked_at.allows(goal)]
+        goals = goals[:p.candidates]
         paths, masses = [], []
         for i, (goal, mass) in enumerate(goals):
             # A far path is the way to a place its score already chose among the others: an optimising
