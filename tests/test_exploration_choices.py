@@ -115,3 +115,21 @@ def test_a_far_place_once_in_view_is_not_chosen_again_while_it_stays_uncertain()
     after = policy.explore(space, variance, near_west, seed=1, spec=spec)
     assert after.reason == "max mean uncertainty (far)" and after.path[-1][0] > 7.5  # east, though west
     assert not policy.looked_at.allows(first.path[-1])  # is as uncertain as before
+
+
+def test_a_far_place_on_the_way_to_where_the_agent_got_stuck_is_not_chosen_again():
+    from upen_pipeline.geometry import GridSpec
+
+    shape = (100, 300)
+    space = GridPlanningSpace(np.zeros(shape, np.float32), (0.0, 0.0), RES, 0.18)
+    spec = GridSpec((0.0, 0.0), RES, shape)
+    variance = np.full(shape, 0.001, np.float32)
+    variance[40:60, 10:30] = 0.05  # west (the larger mass)
+    variance[45:55, 270:280] = 0.05  # east
+    policy = UpenExplore(UpenParams(branch_length=1.0, min_uncertainty=0.5, planner="RRTConnect"), 0.18)
+    pose = np.array([7.5, 2.5, 0.0])
+    first = policy.explore(space, variance, pose, seed=0, spec=spec)
+    assert first.path[-1][0] < 7.5
+    policy.mark_unreachable(first.stg)  # stuck on the way west
+    again = policy.explore(space, variance, pose, seed=1, spec=spec)
+    assert again.reason == "max mean uncertainty (far)" and again.path[-1][0] > 7.5

@@ -331,6 +331,10 @@ class UpenExplore(_UpenPolicy):
             if found:
                 paths.append(found[0].path)
                 masses.append(mass)
+        if self.unreachable and paths:  # not where the agent got stuck, as for the local branches
+            keep = self.unreachable.allows(np.array([self._viewpoint(q) for q in paths]))
+            paths = [q for q, ok in zip(paths, keep, strict=True) if ok]
+            masses = [m for m, ok in zip(masses, keep, strict=True) if ok]
         if not paths:
             return None
         scores = self._far_scores(masses, paths, seed)
