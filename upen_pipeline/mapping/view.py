@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from upen_pipeline.geometry import GridSpec
-from upen_pipeline.map_classes import UNKNOWN
+from upen_pipeline.map_classes import FREE, OCCUPIED, UNKNOWN
 from upen_pipeline.mapping.grid import window_spec
 
 if TYPE_CHECKING:
@@ -70,9 +70,13 @@ class MapView:
     @cached_property
     def variance(self) -> np.ndarray:
         """(h, w) variance across members of P(occupied) (the epistemic uncertainty)."""
+        return self._member_variance(OCCUPIED)
+
+    def _member_variance(self, label: int) -> np.ndarray:
+        """(h, w) variance across members of the probability of class `label` (0 with one member)."""
         if len(self.beliefs) < 2:
             return np.zeros(self.occupied.shape)
-        return self.beliefs[:, 1].var(axis=0, ddof=1)
+        return self.beliefs[:, label].var(axis=0, ddof=1)
 
     @cached_property
     def void(self) -> np.ndarray:
@@ -104,12 +108,7 @@ class MapView:
         just outside the walls: members unsure between "wall" and "outside" disagree on P(occupied)
         along the whole outline of the building, which no exploration can resolve, but agree that the
         cells are not free."""
-        if of == "occupied":
-            variance = self.variance
-        elif len(self.beliefs) < 2:
-            variance = np.zeros(self.occupied.shape)
-        else:
-            variance = self.beliefs[:, 2].var(axis=0, ddof=1)
+        variance = self.variance if of == "occupied" else self._member_variance(FREE)
         return np.where(self.void, np.float32(0.0), variance)
 
     def observed_probabilities(self) -> np.ndarray:
