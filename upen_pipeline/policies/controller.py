@@ -6,7 +6,8 @@ waypoint a short way ahead, and turns until the waypoint is within half a turn s
 else moves forward. Forward moves that do not move the agent mark a bump in front of it, so the next
 field routes around what the map did not show; repeated bumps trigger a backing-off turn. When the map
 and the bumps leave the robot no way out of where it stands, it feels for one (`probe`): it turns to
-the most open heading it has not yet tried from there and moves forward.
+the most open heading it has not yet tried from there and moves forward. Asked to (`retrace`), it drives
+back along its own trail, the one way known to be open.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from scipy import ndimage
 from upen_pipeline.actions import Action
 from upen_pipeline.geometry import GridSpec, wrap_angle
 from upen_pipeline.policies.probe import RAY_M, BlockedMoves, next_heading
+from upen_pipeline.policies.trail import Trail
 from upen_pipeline.policies.traversable import (
     clearance_radius,
     clearance_speed,
@@ -76,10 +78,15 @@ class Controller:
         self._escape: list[Action] = []  # actions to take before the field again, last first
         self.blocked_moves = BlockedMoves(self.config.bump_lifetime)
         self.probes = 0  # headings tried to get out of a wedge
+        self.trail = Trail()
+        self._way_back: list[np.ndarray] = []  # trail places still to drive back to, next last
+        self.retraces = 0
 
     def reset(self) -> None:
-        self._bumps, self.steps, self.escapes, self.probes = [], 0, 0, 0
+        self._bumps, self.steps, self.escapes, self.probes, self.retraces = [], 0, 0, 0, 0
         self.blocked_moves.clear()
+        self.trail.clear()
+        self._way_back = []
         self.last_action, self.last_pose, self.consecutive_bumps, self._escape = None, None, 0, []
         self.last_blocked = False
 
@@ -90,6 +97,7 @@ class Controller:
         """
         blocked = False
         self.steps += 1
+        self._extend_trail(pose)
         if self.last_action == Action.MOVE_FORWARD and self.last_pose is not None:
             moved = float(np.hypot(*(pose[:2] - self.last_pose[:2])))
             if moved < self.config.stuck_motion:
@@ -101,6 +109,7 @@ class Controller:
                 self._mark_bump(ahead)
                 self.blocked_moves.add(self.steps, self.last_pose)
                 self._escape = []  # a probe's forward move was blocked: the next probe tries another way
+                self._way_back = []  # the trail is not the way it was (actuation noise): give it up
         self.last_blocked = blocked
         self.consecutive_bumps = self.consecutive_bumps + 1 if blocked else 0
         if self.consecutive_bumps >= 3:
@@ -111,6 +120,44 @@ class Controller:
             self.consecutive_bumps = 0
         self.last_pose = np.asarray(pose, dtype=float).copy()
         return blocked
+
+    def _extend_trail(self, pose) -> None:
+        """Add where the robot stands after a move; a pose jump (a correction of the estimate, not a
+        move) starts a new trail, since the old one lies in the estimate's former frame."""
+        if self.last_pose is None:
+            self.trail.add(pose)
+            return
+        moved = float(np.hypot(*(pose[:2] - self.last_pose[:2])))
+        if moved > 1.5 * self.config.forward_step:
+            self.trail.clear()
+        if moved >= self.config.stuck_motion or not self.trail.places:
+            self.trail.add(pose)
+
+    @property
+    def retracing(self) -> bool:
+        return bool(self._way_back)
+
+    def retrace(self, distance_m: float) -> None:
+        """Drive back `distance_m` along the trail, from the next `retrace_step` on."""
+        self._way_back = self.trail.way_back(distance_m)[::-1]
+        self._escape = []
+        self.retraces += int(bool(self._way_back))
+
+    def retrace_step(self, pose) -> Action | None:
+        """The next action back along the trail: turn to face the place before, or drive to it; None
+        when not retracing (or back where the retrace ends)."""
+        reach = self.config.forward_step / 2
+        while self._way_back and np.hypot(*(self._way_back[-1] - pose[:2])) < reach:
+            self._way_back.pop()
+        if not self._way_back:
+            return None
+        target = self._way_back[-1]
+        bearing = wrap_angle(np.arctan2(target[1] - pose[1], target[0] - pose[0]) - pose[2])
+        if abs(bearing) > self.config.turn_rad / 2:
+            action = Action.TURN_LEFT if bearing > 0 else Action.TURN_RIGHT
+        else:
+            action = Action.MOVE_FORWARD
+        return self._emit(action, pose, reached=False, reachable=True).action
 
     def _mark_bump(self, xy: np.ndarray) -> None:
         rc = self.spec.world_to_cell(xy)

@@ -30,6 +30,7 @@ from upen_pipeline.policies.progress import UNREACHABLE_RADIUS_M, ProgressConfig
 REACHED_M = 0.25  # a short-term goal this close is reached: plan the next one
 GIVE_UP_M = 0.3  # a goal its policy gives up on arrival (a frontier) is given up this close
 JUST_PLANNED = 3  # steps after a plan in which being stuck means "look around", not "replan again"
+RETRACE_M = 1.5  # how far a stalled robot drives back along its trail before it plans anew
 
 
 class Navigator:
@@ -58,7 +59,7 @@ class Navigator:
         if self._stalled(mapper, pose):
             self._recover(mapper, pose)
             t = timer.add("planning", t)
-        else:
+        elif not self.controller.retracing:  # a stall's plan waits until the robot is back out
             if (self.plan is not None and self.plan.give_up is not None
                     and self._near(self.plan.stg, pose, GIVE_UP_M)):
                 self.plan.give_up()
@@ -87,7 +88,8 @@ class Navigator:
     def stats(self) -> dict:
         """What decided this episode's plans: replans per mode, and the policies' own counters."""
         return {"plan_modes": dict(sorted(self.plan_modes.items())), "stalls_detected": self.monitor.stalls,
-                "wedge_probes": self.controller.probes, **self.policy.stats()}
+                "wedge_probes": self.controller.probes, "retraces": self.controller.retraces,
+                **self.policy.stats()}
 
     @staticmethod
     def _near(xy, pose, distance: float) -> bool:
@@ -103,7 +105,10 @@ class Navigator:
     def _recover(self, mapper: Mapper, pose) -> None:
         """A stall: the short-term goal is unreachable in practice. The policy is told (so that it does
         not choose it again) unless it is the final goal, which is never dropped; the replan that
-        follows reads the maps as they are now, with what blocked the robot blocking."""
+        follows reads the maps as they are now, with what blocked the robot blocking. The robot first
+        drives back along its trail: where it got stuck, the map may close every way out (under a
+        table), and the way it came is the one it knows is open."""
+        self.controller.retrace(RETRACE_M)
         if self.plan is not None and (self.goal is None
                                       or np.hypot(*(self.plan.stg - self.goal)) >= UNREACHABLE_RADIUS_M):
             self.policy.mark_unreachable(self.plan.stg)
@@ -135,6 +140,9 @@ class Navigator:
         return MapView(mapper, window, bumps=self.controller.bumps)
 
     def _control(self, mapper: Mapper, pose) -> Action:
+        back = self.controller.retrace_step(pose)
+        if back is not None:
+            return back
         goal_distance = np.hypot(*(self.goal - pose[:2])) if self.goal is not None else np.inf
         if goal_distance <= self.config.policy.success_radius * 0.75:
             return Action.STOP
