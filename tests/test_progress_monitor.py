@@ -284,3 +284,21 @@ def test_a_wedge_marks_the_goal_that_led_the_robot_there_unreachable():
     assert navigator.controller.probes == 1 and navigator.stats()["wedge_probes"] == 1
     frontier = navigator.policy.policies[0]
     assert not frontier.blacklist.allows(stg[None])[0]
+
+
+def test_a_second_stall_in_the_same_place_sends_the_robot_back_along_its_trail():
+    config = small_config("policy.method=fbe-observed")
+    mapper = Mapper(config)
+    free_square(mapper, 2.0)
+    navigator = Navigator(config, "explore", make_policy(config, "explore"), mapper.spec)
+    navigator.reset()
+    for x in np.arange(-1.5, 0.01, 0.25):  # it drove along +x to the origin, then got stuck there
+        navigator.controller.notice_motion(np.array([x, 0.0, 0.0]))
+    pose, timer, actions, retraces = np.zeros(3), StepTimer(), [], {}
+    while navigator.stats()["stalls_detected"] < 2 and len(actions) < 200:
+        actions.append(navigator.act(mapper, pose, timer))
+        retraces[navigator.stats()["stalls_detected"]] = navigator.stats()["retraces"]
+    assert retraces == {0: 0, 1: 0, 2: 1}  # the first stall only gives the goal up
+    assert navigator.controller.retracing
+    assert actions[-1] in (Action.TURN_LEFT, Action.TURN_RIGHT)  # turning round to drive back
+    np.testing.assert_allclose(navigator.controller._way_back[-1], (-0.25, 0.0))

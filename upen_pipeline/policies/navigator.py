@@ -30,7 +30,8 @@ from upen_pipeline.policies.progress import UNREACHABLE_RADIUS_M, ProgressConfig
 REACHED_M = 0.25  # a short-term goal this close is reached: plan the next one
 GIVE_UP_M = 0.3  # a goal its policy gives up on arrival (a frontier) is given up this close
 JUST_PLANNED = 3  # steps after a plan in which being stuck means "look around", not "replan again"
-RETRACE_M = 1.5  # how far a stalled robot drives back along its trail before it plans anew
+RETRACE_M = 1.5  # how far a robot stalled twice in one place drives back along its trail
+STALLED_AGAIN_M = 1.0  # a stall this near the last one is in the same place
 
 
 class Navigator:
@@ -50,6 +51,7 @@ class Navigator:
         self.plan: Plan | None = None
         self.last_stg: np.ndarray | None = None  # the short-term goal of the last plan there was
         self.probes_seen = 0  # the controller's wedge probes already answered
+        self.last_stall_xy: np.ndarray | None = None
         self.since_plan, self.plans_made, self.plan_failures = 0, 0, 0
         self.plan_ms: list[float] = []  # every planning call, the ones stuck control triggers included
         self.plan_modes: Counter = Counter()  # which mode (plan reason) decided each replan
@@ -105,10 +107,14 @@ class Navigator:
     def _recover(self, mapper: Mapper, pose) -> None:
         """A stall: the short-term goal is unreachable in practice. The policy is told (so that it does
         not choose it again) unless it is the final goal, which is never dropped; the replan that
-        follows reads the maps as they are now, with what blocked the robot blocking. The robot first
-        drives back along its trail: where it got stuck, the map may close every way out (under a
-        table), and the way it came is the one it knows is open."""
-        self.controller.retrace(RETRACE_M)
+        follows reads the maps as they are now, with what blocked the robot blocking. Stalled again
+        where it stalled last, the robot first drives back along its trail: there the map may close
+        every way out (under a table), and the way it came is the one it knows is open. (Retracing at
+        every stall also undid benign ones, such as a look around that saw little: 12 of 20 episodes
+        covered less.)"""
+        if self.last_stall_xy is not None and self._near(self.last_stall_xy, pose, STALLED_AGAIN_M):
+            self.controller.retrace(RETRACE_M)
+        self.last_stall_xy = np.asarray(pose[:2], dtype=float).copy()
         if self.plan is not None and (self.goal is None
                                       or np.hypot(*(self.plan.stg - self.goal)) >= UNREACHABLE_RADIUS_M):
             self.policy.mark_unreachable(self.plan.stg)
