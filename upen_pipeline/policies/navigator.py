@@ -109,7 +109,7 @@ class Navigator:
         not choose it again) unless it is the final goal, which is never dropped; the replan that
         follows reads the maps as they are now, with what blocked the robot blocking. Stalled again
         where it stalled last, the robot first drives back along its trail: there the map may close
-        every way out (under a table), and the way it came is the one it knows is open. (Retracing at
+        every way out (a corner behind a bin), and the way it came is the one it knows is open. (Retracing at
         every stall also undid benign ones, such as a look around that saw little: 12 of 20 episodes
         covered less.)"""
         if self.last_stall_xy is not None and self._near(self.last_stall_xy, pose, STALLED_AGAIN_M):

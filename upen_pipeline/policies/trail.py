@@ -1,12 +1,13 @@
 """Where the robot has driven: the one way the agent knows for sure that it fits.
 
-The map marks occupied whatever spans the camera's obstacle band, a table top included, and inflates it
-by the robot's radius plus half a cell; the robot, though, drives under a table between its legs. Once
-there, every way out is closed on its map, the way it came in included: on `test:17` no planner grew a
-path out from under a table for the last 800 steps of the episode, and the controller's turns and
-probes found no gap between the legs. The way in is still open: every forward move swept a disk the
-same way back, so turning round at each place the robot stood and driving to the one before retraces
-it exactly (with a noise-free actuation).
+The map inflates every obstacle by the robot's radius plus half a cell (a face may lie that much
+nearer than its cell's centre). A gap the robot squeezed through with less to spare than that half
+cell can be open on the map when the robot plans through it and closed once more of its sides is in
+the map: on `test:17` the robot passed between a round bin and a wall into a corner, and there no
+planner grew a path out for the last 800 steps of the episode, and the controller's turns and probes
+found no gap. The way in is still open: every forward move swept a disk the same way back, so turning
+round at each place the robot stood and driving to the one before retraces it exactly (with a
+noise-free actuation).
 """
 
 from __future__ import annotations
