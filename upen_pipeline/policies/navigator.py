@@ -109,9 +109,9 @@ class Navigator:
         not choose it again) unless it is the final goal, which is never dropped; the replan that
         follows reads the maps as they are now, with what blocked the robot blocking. Stalled again
         where it stalled last, the robot first drives back along its trail: there the map may close
-        every way out (a corner behind a bin), and the way it came is the one it knows is open. (Retracing at
-        every stall also undid benign ones, such as a look around that saw little: 12 of 20 episodes
-        covered less.)"""
+        every way out (a corner behind a bin), and the way it came is the one it knows is open.
+        (Retracing at every stall also undid benign ones, such as a look around that saw little: 12 of
+        20 episodes covered less.)"""
         if self.last_stall_xy is not None and self._near(self.last_stall_xy, pose, STALLED_AGAIN_M):
             self.controller.retrace(RETRACE_M)
         self.last_stall_xy = np.asarray(pose[:2], dtype=float).copy()
@@ -146,12 +146,12 @@ class Navigator:
         return MapView(mapper, window, bumps=self.controller.bumps)
 
     def _control(self, mapper: Mapper, pose) -> Action:
-        back = self.controller.retrace_step(pose)
-        if back is not None:
-            return back
         goal_distance = np.hypot(*(self.goal - pose[:2])) if self.goal is not None else np.inf
         if goal_distance <= self.config.policy.success_radius * 0.75:
             return Action.STOP
+        back = self.controller.retrace_step(pose)
+        if back is not None:
+            return back
         if self.plan is None:  # look around until something can be planned, or feel for a way out
             return self.controller.unwedge(mapper.occupied, pose) or Action.TURN_LEFT
         target = self.goal if goal_distance < self.config.policy.stg_distance else self.plan.stg
