@@ -133,3 +133,40 @@ def test_a_far_place_on_the_way_to_where_the_agent_got_stuck_is_not_chosen_again
     policy.mark_unreachable(first.stg)  # stuck on the way west
     again = policy.explore(space, variance, pose, seed=1, spec=spec)
     assert again.reason == "max mean uncertainty (far)" and again.path[-1][0] > 7.5
+
+
+def test_uncertain_cells_near_are_the_most_uncertain_valid_ones_within_reach_and_spaced():
+    from upen_pipeline.geometry import GridSpec
+    from upen_pipeline.policies.uncertain_places import uncertain_cells_near
+
+    spec = GridSpec((0.0, 0.0), RES, (100, 100))  # 5 x 5 m, the agent at (2.5, 2.5)
+    variance = np.zeros(spec.shape, np.float32)
+    valid = np.ones(spec.shape, bool)
+    variance[50, 52] = 0.9  # 0.13 m away: at the agent's feet
+    variance[50, 90] = 0.8  # 2 m east, but on an invalid cell
+    valid[50, 90] = False
+    variance[50, 80] = 0.5  # 1.5 m east
+    variance[50, 84] = 0.4  # 0.2 m beyond it: too close to it
+    variance[80, 50] = 0.3  # 1.5 m north
+    variance[50, 5] = 0.7  # 2.25 m west, beyond the reach of 2 m
+    cells = uncertain_cells_near(variance, spec, np.array([2.5, 2.5]), 2.0, 0.5, valid, 5, 0.5)
+    assert np.allclose(cells, spec.cell_to_world(np.array([[50, 80], [80, 50]])))
+    assert uncertain_cells_near(variance, spec, np.array([2.5, 2.5]), 2.0, 0.5, valid, 1, 0.5)[0][0] > 2.5
+
+
+def test_local_candidates_aim_at_an_uncertain_pocket_the_tree_misses(monkeypatch):
+    from upen_pipeline.geometry import GridSpec
+    from upen_pipeline.policies import upen
+
+    spec = GridSpec((0.0, 0.0), RES, (100, 100))
+    space = GridPlanningSpace(np.zeros(spec.shape, np.float32), (0.0, 0.0), RES, 0.18)
+    variance = np.zeros(spec.shape, np.float32)
+    variance[76:80, 66:70] = 0.05  # a small pocket 1.5 m north-east of the agent at (2.5, 2.5)
+    pose = np.array([2.5, 2.5, 0.0])
+    params = UpenParams(candidates=1, planner="RRT", explore_far=False)
+    plan = UpenExplore(params, 0.18).explore(space, variance, pose, seed=0, spec=spec)
+    assert plan is not None and plan.reason == "max mean uncertainty" and max(plan.scores) > 0
+    end = plan.path[-1]
+    assert np.hypot(end[0] - 3.4, end[1] - 3.9) < 0.3  # the chosen branch ends at the pocket
+    monkeypatch.setattr(upen, "AIMED_CANDIDATES", 0)  # the tree's one branch alone misses it
+    assert UpenExplore(params, 0.18).explore(space, variance, pose, seed=0, spec=spec) is None
