@@ -46,22 +46,3 @@ def uncertainty_peaks(variance: np.ndarray, spec: GridSpec, pose, k: int, floor:
         if len(goals) == k:
             break
     return goals
-
-
-def uncertain_cells_near(variance: np.ndarray, spec: GridSpec, xy, radius_m: float, inner_m: float,
-                         valid: np.ndarray, k: int, spacing_m: float) -> list[np.ndarray]:
-    """Up to k cell centres (x, y) of highest variance on `valid` cells between `inner_m` and
-    `radius_m` of `xy`, each at least `spacing_m` from the ones before (most uncertain first)."""
-    rows, cols = np.indices(variance.shape)
-    centres = spec.cell_to_world(np.stack([rows, cols], axis=-1))
-    distance = np.hypot(centres[..., 0] - xy[0], centres[..., 1] - xy[1])
-    score = np.where((distance < radius_m) & (distance > inner_m) & valid, variance, 0.0)
-    cells = []
-    for _ in range(k):
-        best = np.unravel_index(int(np.argmax(score)), score.shape)
-        if not score[best] > 0:
-            break
-        x, y = centres[best]
-        cells.append(np.array([x, y]))
-        score[np.hypot(centres[..., 0] - x, centres[..., 1] - y) < spacing_m] = 0.0
-    return cells

@@ -38,7 +38,7 @@ from upen_pipeline.geometry import GridSpec
 from upen_pipeline.policies.plan import Plan
 from upen_pipeline.policies.policy import Policy
 from upen_pipeline.policies.progress import UnreachablePlaces
-from upen_pipeline.policies.uncertain_places import still_uncertain, uncertain_cells_near, uncertainty_peaks
+from upen_pipeline.policies.uncertain_places import still_uncertain, uncertainty_peaks
 
 
 @dataclass
@@ -180,8 +180,6 @@ class _UpenPolicy(Policy):
         return lambda si: build(si, cost_map, spec.origin_xy, spec.resolution)
 
 
-AIMED_CANDIDATES = 5  # local candidates aimed at the most uncertain valid cells within a branch's reach
-AIMED_INNER_M, AIMED_SPACING_M = 0.5, 0.5  # not at the agent's feet; one per half metre
 FAR_REGION_M = 0.5  # a far place stays worth going to while this near it something is still uncertain
 LOOKED_AT_M = 1.0  # a place this near one the agent has looked at is not a far place again
 
@@ -252,7 +250,6 @@ class UpenExplore(_UpenPolicy):
                                           seed=seed, planner=p.planner, max_iterations=p.max_iterations,
                                           time_limit=p.time_limit, params=p.planner_params,
                                           objective_factory=objective, deadline=deadline)
-        branches = branches + self._aimed_branches(space, variance, pose, seed, spec, deadline)
         branches = self._reachable(branches, [b[-1] for b in branches])
         scores = self._scores(variance, branches, spec, seed)
         if branches and max(scores) > p.min_uncertainty:
@@ -264,24 +261,6 @@ class UpenExplore(_UpenPolicy):
         # The agent has seen everything within reach of a branch (its depth reaches 3 m, a branch
         # 2.5 m): look farther, with paths to the most uncertain places, scored the same way.
         return self._uncertain_places(space, variance, pose, seed, spec, deadline)
-
-    def _aimed_branches(self, space: GridPlanningSpace, variance, pose, seed: int, spec: GridSpec,
-                        deadline: float | None) -> list[np.ndarray]:
-        """Local candidates to the most uncertain valid cells within a branch's reach, scored by Eq. 1
-        like the tree's. The tree's 10 branches are a thin sample: at the replans where no branch was
-        informative, a median 1.4 m^2 of uncertain, valid cells lay within 2.5 m, and no branch passed
-        any of them (`test:0-2`), so the far mode decided 70 % of replans and local selection 19 %."""
-        p = self.params
-        goals = uncertain_cells_near(variance, spec, pose[:2], p.branch_length, AIMED_INNER_M,
-                                     space.free_mask, AIMED_CANDIDATES, AIMED_SPACING_M)
-        paths = []
-        for j, goal in enumerate(goals):
-            found = paths_to_goal(space, pose[:2], goal, k=1, planner=p.planner, seed=seed + 7 + j,
-                                  max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
-                                  params=p.planner_params, first_solution=True, deadline=deadline)
-            if found and path_length(found[0].path) <= 1.5 * p.branch_length:  # a branch, not a detour
-                paths.append(found[0].path)
-        return paths
 
     def _scores(self, variance, paths, spec: GridSpec, seed: int) -> list[float]:
         if self.params.scores == "random":  # what the objective adds: the same candidates, ranked at random
