@@ -255,11 +255,16 @@ def test_a_stuck_point_goal_agent_keeps_its_goal_and_replans(goal, marked):
         assert upen.unreachable.allows(np.array([goal]))[0]
 
 
-def test_the_navigator_plans_with_the_controllers_bumps():
+def fbe_navigator():
+    """A fresh frontier-exploring navigator and a mapper that has seen a free 4 m square."""
     config = small_config("policy.method=fbe-observed")
     mapper = Mapper(config)
     free_square(mapper, 2.0)
-    navigator = Navigator(config, "explore", make_policy(config, "explore"), mapper.spec)
+    return mapper, Navigator(config, "explore", make_policy(config, "explore"), mapper.spec)
+
+
+def test_the_navigator_plans_with_the_controllers_bumps():
+    mapper, navigator = fbe_navigator()
     controller = navigator.controller
     pose = np.array([0.0, 0.0, 0.0])
     controller.last_action, controller.last_pose = Action.MOVE_FORWARD, pose.copy()  # it did not move
@@ -270,11 +275,7 @@ def test_the_navigator_plans_with_the_controllers_bumps():
 
 
 def test_a_wedge_marks_the_goal_that_led_the_robot_there_unreachable():
-    config = small_config("policy.method=fbe-observed")
-    mapper = Mapper(config)
-    free_square(mapper, 2.0)
-    navigator = Navigator(config, "explore", make_policy(config, "explore"), mapper.spec)
-    navigator.reset()
+    mapper, navigator = fbe_navigator()
     pose, timer = np.zeros(3), StepTimer()
     navigator.act(mapper, pose, timer)
     stg = navigator.plan.stg.copy()
@@ -287,11 +288,7 @@ def test_a_wedge_marks_the_goal_that_led_the_robot_there_unreachable():
 
 
 def test_a_second_stall_in_the_same_place_sends_the_robot_back_along_its_trail():
-    config = small_config("policy.method=fbe-observed")
-    mapper = Mapper(config)
-    free_square(mapper, 2.0)
-    navigator = Navigator(config, "explore", make_policy(config, "explore"), mapper.spec)
-    navigator.reset()
+    mapper, navigator = fbe_navigator()
     for x in np.arange(-1.5, 0.01, 0.25):  # it drove along +x to the origin, then got stuck there
         navigator.controller.notice_motion(np.array([x, 0.0, 0.0]))
     pose, timer, actions, retraces = np.zeros(3), StepTimer(), [], {}

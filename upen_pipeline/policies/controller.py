@@ -97,9 +97,9 @@ class Controller:
         """
         blocked = False
         self.steps += 1
-        self._extend_trail(pose)
+        moved = np.inf if self.last_pose is None else float(np.hypot(*(pose[:2] - self.last_pose[:2])))
+        self._extend_trail(pose, moved)
         if self.last_action == Action.MOVE_FORWARD and self.last_pose is not None:
-            moved = float(np.hypot(*(pose[:2] - self.last_pose[:2])))
             if moved < self.config.stuck_motion:
                 blocked = True
                 # What stopped the robot touched its body: it lies about one radius ahead.
@@ -121,14 +121,11 @@ class Controller:
         self.last_pose = np.asarray(pose, dtype=float).copy()
         return blocked
 
-    def _extend_trail(self, pose) -> None:
-        """Add where the robot stands after a move; a pose jump (a correction of the estimate, not a
-        move) starts a new trail, since the old one lies in the estimate's former frame."""
-        if self.last_pose is None:
-            self.trail.add(pose)
-            return
-        moved = float(np.hypot(*(pose[:2] - self.last_pose[:2])))
-        if moved > 1.5 * self.config.forward_step:
+    def _extend_trail(self, pose, moved: float) -> None:
+        """Add where the robot stands after a move of `moved` m (inf: the first pose); a pose jump (a
+        correction of the estimate, not a move) starts a new trail, since the old one lies in the
+        estimate's former frame."""
+        if np.isfinite(moved) and moved > 1.5 * self.config.forward_step:
             self.trail.clear()
         if moved >= self.config.stuck_motion or not self.trail.places:
             self.trail.add(pose)

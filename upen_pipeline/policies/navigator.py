@@ -83,9 +83,14 @@ class Navigator:
         if self.controller.probes == self.probes_seen:
             return
         self.probes_seen = self.controller.probes
-        if self.last_stg is not None and (self.goal is None
-                                          or np.hypot(*(self.last_stg - self.goal)) >= UNREACHABLE_RADIUS_M):
-            self.policy.mark_unreachable(self.last_stg)
+        if self.last_stg is not None:
+            self._give_up(self.last_stg)
+
+    def _give_up(self, stg) -> None:
+        """Tell the policy a short-term goal is unreachable in practice, unless it is the final goal
+        (which is never dropped)."""
+        if self.goal is None or np.hypot(*(stg - self.goal)) >= UNREACHABLE_RADIUS_M:
+            self.policy.mark_unreachable(stg)
 
     def stats(self) -> dict:
         """What decided this episode's plans: replans per mode, and the policies' own counters."""
@@ -115,9 +120,8 @@ class Navigator:
         if self.last_stall_xy is not None and self._near(self.last_stall_xy, pose, STALLED_AGAIN_M):
             self.controller.retrace(RETRACE_M)
         self.last_stall_xy = np.asarray(pose[:2], dtype=float).copy()
-        if self.plan is not None and (self.goal is None
-                                      or np.hypot(*(self.plan.stg - self.goal)) >= UNREACHABLE_RADIUS_M):
-            self.policy.mark_unreachable(self.plan.stg)
+        if self.plan is not None:
+            self._give_up(self.plan.stg)
         self._replan(mapper, pose, trigger="progress")
 
     def _replan(self, mapper: Mapper, pose, trigger: str = "") -> None:

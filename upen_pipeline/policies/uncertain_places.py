@@ -25,7 +25,7 @@ def still_uncertain(variance: np.ndarray, spec: GridSpec, xy, radius_m: float, f
     return bool(patch.size and patch.max() > hot_threshold(variance, floor))
 
 
-def uncertainty_peaks(variance: np.ndarray, spec: GridSpec, pose, k: int, floor: float,
+def uncertainty_peaks(variance: np.ndarray, spec: GridSpec, k: int, floor: float,
                       space: GridPlanningSpace) -> list[tuple[np.ndarray, float]]:
     """Up to k (valid place, variance mass) of locally maximal uncertainty, one per uncertain region
     (largest region first); the mass is the region's summed variance."""

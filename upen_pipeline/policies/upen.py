@@ -155,12 +155,13 @@ class _UpenPolicy(Policy):
         """Candidates whose short-term goal lies near `xy` are left out from now on (this episode)."""
         self.unreachable.add(xy)
 
-    def _reachable(self, paths: list[np.ndarray], stgs: list[np.ndarray]) -> list[np.ndarray]:
-        """The candidates whose short-term goal is not near a place the agent got stuck at."""
-        if not self.unreachable or not paths:
-            return paths
+    def _reachable(self, candidates: list, stgs: list[np.ndarray]) -> list:
+        """The candidates (paths, or anything that goes with them) whose short-term goal is not near a
+        place the agent got stuck at."""
+        if not self.unreachable or not candidates:
+            return candidates
         keep = self.unreachable.allows(np.array(stgs))
-        return [path for path, ok in zip(paths, keep, strict=True) if ok]
+        return [c for c, ok in zip(candidates, keep, strict=True) if ok]
 
     def _space(self, view, occupancy, unknown) -> GridPlanningSpace:
         return grid_space(view, occupancy, unknown, self.robot_radius, self.occupied_threshold)
@@ -315,7 +316,7 @@ class UpenExplore(_UpenPolicy):
         # A region whose most uncertain place is in the blind zone, or has been in view (the look left it
         # uncertain), stays out: going there shows nothing new. (Masking only the blind zone, so that the
         # rest of such a region still counted, kept the agent circling one room's pockets on `test:1`.)
-        peaks = uncertainty_peaks(variance, spec, pose, 3 * p.candidates, 0.0, space)
+        peaks = uncertainty_peaks(variance, spec, 3 * p.candidates, 0.0, space)
         goals = [(goal, mass) for goal, mass in peaks
                  if np.hypot(*(goal - pose[:2])) >= p.view_near_m and self.looked_at.allows(goal)]
         goals = goals[:p.candidates]
@@ -331,12 +332,11 @@ class UpenExplore(_UpenPolicy):
             if found:
                 paths.append(found[0].path)
                 masses.append(mass)
-        if self.unreachable and paths:  # not where the agent got stuck, as for the local branches
-            keep = self.unreachable.allows(np.array([self._viewpoint(q) for q in paths]))
-            paths = [q for q, ok in zip(paths, keep, strict=True) if ok]
-            masses = [m for m, ok in zip(masses, keep, strict=True) if ok]
-        if not paths:
+        # Not where the agent got stuck, as for the local branches.
+        kept = self._reachable(list(zip(paths, masses, strict=True)), [self._viewpoint(q) for q in paths])
+        if not kept:
             return None
+        paths, masses = [q for q, _ in kept], [m for _, m in kept]
         scores = self._far_scores(masses, paths, seed)
         best = int(np.argmax(scores))
         if not scores[best] > 0.0:
