@@ -85,7 +85,7 @@ class Agent:
         depth = np.asarray(observations["depth"], dtype=np.float32)[..., 0]
         self._localize(observations, depth, gt_pose)
         t = self.timer.add("localization", t)
-        self.navigator.controller.notice_motion(self.pose)
+        self.navigator.controller.notice_motion(self.pose, self.mapper.occupied)
 
         self.mapper.integrate(self.steps, depth, self.pose)
         t = self.timer.add("fusion", t)

@@ -4,7 +4,9 @@ Every step it solves a fast-marching distance field from the target over the cur
 map (in a window around the agent and the target, so it stays cheap), walks that field downhill to a
 waypoint a short way ahead, and turns until the waypoint is within half a turn step of the heading,
 else moves forward. Forward moves that do not move the agent mark a bump in front of it, so the next
-field routes around what the map did not show; repeated bumps trigger a backing-off turn. When the map
+field routes around what the map did not show (unless an obstacle on the map explains the bump); blocked
+where the field leads on, it searches its own moves for the way through (`lattice`, a passage barely
+wider than the robot); repeated bumps trigger a backing-off turn. When the map
 and the bumps leave the robot no way out of where it stands, it feels for one (`probe`): it turns to
 the most open heading it has not yet tried from there and moves forward. Asked to (`retrace`), it drives
 back along its own trail, the one way known to be open.
@@ -19,6 +21,7 @@ from scipy import ndimage
 
 from upen_pipeline.actions import Action
 from upen_pipeline.geometry import GridSpec, wrap_angle
+from upen_pipeline.policies.lattice import thread_passage
 from upen_pipeline.policies.probe import RAY_M, BlockedMoves, next_heading
 from upen_pipeline.policies.trail import Trail
 from upen_pipeline.policies.traversable import (
@@ -29,6 +32,7 @@ from upen_pipeline.policies.traversable import (
     obstacle_distance,
 )
 
+THREAD_MOVES, THREAD_GAIN_M = 6, 1.0  # lattice search: forward moves at most, field metres to gain
 WEDGED_M = 0.4  # a robot whose free region (bumps included) reaches no farther than this is wedged
 
 _NEIGHBOURS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])
@@ -81,17 +85,20 @@ class Controller:
         self.trail = Trail()
         self._way_back: list[np.ndarray] = []  # trail places still to drive back to, next last
         self.retraces = 0
+        self.threads = 0  # blocked moves after which the action lattice found the way through
+        self._field: tuple[np.ndarray, np.ndarray] | None = None  # the last field and its window origin
 
     def reset(self) -> None:
-        self._bumps, self.steps, self.escapes, self.probes, self.retraces = [], 0, 0, 0, 0
+        self._bumps, self.steps, self.escapes, self.probes, self.retraces, self.threads = [], 0, 0, 0, 0, 0
         self.blocked_moves.clear()
         self.trail.clear()
         self._way_back = []
         self.last_action, self.last_pose, self.consecutive_bumps, self._escape = None, None, 0, []
         self.last_blocked = False
 
-    def notice_motion(self, pose: np.ndarray) -> bool:
-        """Called each step with the new pose estimate.
+    def notice_motion(self, pose: np.ndarray, occupied: np.ndarray | None = None) -> bool:
+        """Called each step with the new pose estimate (and the obstacle map the last action was chosen
+        on: a bump that what it shows explains marks nothing new, see `_explained`).
 
         Returns True when the last forward move was blocked.
         """
@@ -106,7 +113,8 @@ class Controller:
                 ahead = self.last_pose[:2] + (self.config.robot_radius + self.config.bump_radius) * np.array(
                     [np.cos(self.last_pose[2]), np.sin(self.last_pose[2])]
                 )
-                self._mark_bump(ahead)
+                if occupied is None or not self._explained(occupied, self.last_pose):
+                    self._mark_bump(ahead)
                 self.blocked_moves.add(self.steps, self.last_pose)
                 self._escape = []  # a probe's forward move was blocked: the next probe tries another way
                 self._way_back = []  # the trail is not the way it was (actuation noise): give it up
@@ -120,6 +128,19 @@ class Controller:
             self.consecutive_bumps = 0
         self.last_pose = np.asarray(pose, dtype=float).copy()
         return blocked
+
+    def _explained(self, occupied: np.ndarray, pose) -> bool:
+        """Whether an obstacle on the map touches the front half of the robot at `pose`: then it is
+        what blocked the move, and a bump mark (a guess, a square dead ahead) would only close the gap
+        beside it; in a passage barely wider than the robot, the marks closed the one way out."""
+        res, r = self.spec.resolution, self.config.robot_radius
+        rows, cols, a = self._window(pose, r + 3 * res)
+        cells = np.argwhere(occupied[rows, cols])
+        if not len(cells):
+            return False
+        dy, dx = ((cells - a) * res).T
+        near = np.hypot(dx, dy) <= r + 1.5 * res
+        return bool(np.any(near & (dx * np.cos(pose[2]) + dy * np.sin(pose[2]) > 0)))
 
     def _extend_trail(self, pose, moved: float) -> None:
         """Add where the robot stands after a move of `moved` m (inf: the first pose); a pose jump (a
@@ -193,6 +214,13 @@ class Controller:
         if np.hypot(*(target_xy - pose[:2])) <= cfg.reach_tolerance:
             return ControlOutput(Action.STOP, reached=True, reachable=True)
         waypoint = self.waypoint(occupied, pose, target_xy, bounds)
+        if waypoint is not None and self.last_blocked:
+            # Blocked where the field leads on: a passage too narrow for the field's headings?
+            actions = self._thread(occupied, pose)
+            if actions:
+                self.threads += 1
+                self._escape = actions[::-1]
+                return self._emit(self._escape.pop(), pose, reached=False, reachable=True)
         if waypoint is None:
             action = self.unwedge(occupied, pose)
             if action is not None:
@@ -259,6 +287,33 @@ class Controller:
         side = Action.TURN_LEFT if turns > 0 else Action.TURN_RIGHT
         return [Action.MOVE_FORWARD] * 2 + [side] * abs(turns)
 
+    def _thread(self, occupied: np.ndarray, pose) -> list[Action] | None:
+        """The robot's own moves through the way the last field leads (`lattice.thread_passage`), on the
+        map's obstacles and the bumps, or None."""
+        cfg, spec = self.config, self.spec
+        rows, cols, _ = self._window(pose, THREAD_MOVES * cfg.forward_step + 2 * cfg.robot_radius)
+        blocked = occupied[rows, cols] | self._bumps_in(rows, cols)
+        if self._field is None or not blocked.any():
+            return None
+        face = (obstacle_distance(blocked) - 0.5) * spec.resolution  # m from each cell centre to a face
+        origin = np.array([rows.start, cols.start])
+        distance, lo = self._field
+
+        def clearance_m(points):
+            rc = spec.world_to_continuous(points) - origin - 0.5  # fractional cell-centre coordinates
+            return ndimage.map_coordinates(face, rc.T, order=1, mode="constant", cval=0.0)
+
+        def field_m(points):
+            rc = spec.world_to_cell(points) - lo
+            inside = np.all((rc >= 0) & (rc < distance.shape), axis=1)
+            out = np.full(len(points), np.inf)
+            out[inside] = distance[rc[inside, 0], rc[inside, 1]]
+            return out
+
+        return thread_passage(pose, clearance_m, field_m, cfg.turn_rad, cfg.forward_step, cfg.robot_radius,
+                              gain_m=THREAD_GAIN_M, max_moves=THREAD_MOVES,
+                              tried=lambda yaw: self.blocked_moves.tried(self.steps, pose[:2], yaw))
+
     def waypoint(self, occupied: np.ndarray, pose: np.ndarray, target_xy: np.ndarray,
                  bounds: tuple[slice, slice] | None = None) -> np.ndarray | None:
         """The point `lookahead_cells` down the geodesic field from the agent, or None if unreachable.
@@ -289,6 +344,7 @@ class Controller:
             speed = clearance_speed(clearance, radius, cfg.comfort_margin / spec.resolution)
             distance = _geodesic_field(window, t, spec.resolution, speed)
             if np.isfinite(distance[a[0], a[1]]):
+                self._field = (distance, lo)
                 break
             if np.all(lo == box_lo) and np.all(hi == box_hi):
                 return None
