@@ -107,13 +107,17 @@ def test_the_controller_threads_a_doorway_barely_wider_than_the_robot(monkeypatc
     assert stuck[0] < 2.0  # it drives into the corner, which is on the map, again and again
 
 
-def test_a_bump_the_map_explains_marks_nothing_new():
+def test_a_bump_the_map_explains_is_marked_only_when_no_way_past_it_is_found():
     occupied = np.zeros(SPEC.shape, bool)
-    occupied[40, 25] = True  # an obstacle 0.2 m ahead of the robot at (1.0, 2.0) facing +x: touching
+    occupied[:, 25] = True  # a wall 0.2 m ahead of the robot at (1.0, 2.0) facing +x: touching it
     c = Controller(SPEC, ControllerConfig())
     pose = np.array([1.025, 2.025, 0.0])
     c.notice_motion(pose, occupied)
     c.last_action = Action.MOVE_FORWARD
-    assert c.notice_motion(pose, occupied) and not c.bumps.any()  # blocked, explained by the map
-    c.last_action = Action.MOVE_FORWARD
-    assert c.notice_motion(pose, np.zeros(SPEC.shape, bool)) and c.bumps.any()  # unexplained: marked
+    assert c.notice_motion(pose, occupied) and not c.bumps.any()  # blocked by the wall on the map
+    c.act(occupied, pose, np.array([3.0, 2.0]))  # behind the wall: no field, no way past
+    assert c.bumps.any() and c.threads == 0
+    fresh = Controller(SPEC, ControllerConfig())
+    fresh.notice_motion(pose, occupied)
+    fresh.last_action = Action.MOVE_FORWARD
+    assert fresh.notice_motion(pose, np.zeros(SPEC.shape, bool)) and fresh.bumps.any()  # unexplained: at once

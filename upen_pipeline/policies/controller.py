@@ -4,9 +4,9 @@ Every step it solves a fast-marching distance field from the target over the cur
 map (in a window around the agent and the target, so it stays cheap), walks that field downhill to a
 waypoint a short way ahead, and turns until the waypoint is within half a turn step of the heading,
 else moves forward. Forward moves that do not move the agent mark a bump in front of it, so the next
-field routes around what the map did not show (unless an obstacle on the map explains the bump); blocked
-where the field leads on, it searches its own moves for the way through (`lattice`, a passage barely
-wider than the robot); repeated bumps trigger a backing-off turn. When the map
+field routes around what the map did not show; blocked by what the map shows where the field leads on,
+it first searches its own moves for the way through (`lattice`: a passage barely wider than the
+robot); repeated bumps trigger a backing-off turn. When the map
 and the bumps leave the robot no way out of where it stands, it feels for one (`probe`): it turns to
 the most open heading it has not yet tried from there and moves forward. Asked to (`retrace`), it drives
 back along its own trail, the one way known to be open.
@@ -87,6 +87,7 @@ class Controller:
         self.retraces = 0
         self.threads = 0  # blocked moves after which the action lattice found the way through
         self._field: tuple[np.ndarray, np.ndarray] | None = None  # the last field and its window origin
+        self._explained_bump: np.ndarray | None = None  # where a bump the map explains would be marked
 
     def reset(self) -> None:
         self._bumps, self.steps, self.escapes, self.probes, self.retraces, self.threads = [], 0, 0, 0, 0, 0
@@ -94,7 +95,7 @@ class Controller:
         self.trail.clear()
         self._way_back = []
         self.last_action, self.last_pose, self.consecutive_bumps, self._escape = None, None, 0, []
-        self.last_blocked = False
+        self.last_blocked, self._explained_bump = False, None
 
     def notice_motion(self, pose: np.ndarray, occupied: np.ndarray | None = None) -> bool:
         """Called each step with the new pose estimate (and the obstacle map the last action was chosen
@@ -104,6 +105,7 @@ class Controller:
         """
         blocked = False
         self.steps += 1
+        self._settle_bump()
         moved = np.inf if self.last_pose is None else float(np.hypot(*(pose[:2] - self.last_pose[:2])))
         self._extend_trail(pose, moved)
         if self.last_action == Action.MOVE_FORWARD and self.last_pose is not None:
@@ -113,7 +115,9 @@ class Controller:
                 ahead = self.last_pose[:2] + (self.config.robot_radius + self.config.bump_radius) * np.array(
                     [np.cos(self.last_pose[2]), np.sin(self.last_pose[2])]
                 )
-                if occupied is None or not self._explained(occupied, self.last_pose):
+                if occupied is not None and self._explained(occupied, self.last_pose):
+                    self._explained_bump = ahead  # marked unless `act` finds the way past it
+                else:
                     self._mark_bump(ahead)
                 self.blocked_moves.add(self.steps, self.last_pose)
                 self._escape = []  # a probe's forward move was blocked: the next probe tries another way
@@ -129,10 +133,17 @@ class Controller:
         self.last_pose = np.asarray(pose, dtype=float).copy()
         return blocked
 
+    def _settle_bump(self) -> None:
+        """Mark the explained bump that no search got past."""
+        if self._explained_bump is not None:
+            self._mark_bump(self._explained_bump)
+            self._explained_bump = None
+
     def _explained(self, occupied: np.ndarray, pose) -> bool:
         """Whether an obstacle on the map touches the front half of the robot at `pose`: then it is
-        what blocked the move, and a bump mark (a guess, a square dead ahead) would only close the gap
-        beside it; in a passage barely wider than the robot, the marks closed the one way out."""
+        what blocked the move, and a bump mark (a guess, a square dead ahead) may only close the gap
+        beside it; in a passage barely wider than the robot, the marks closed the one way out. Such a
+        bump is marked only when the lattice finds no way past it."""
         res, r = self.spec.resolution, self.config.robot_radius
         rows, cols, a = self._window(pose, r + 3 * res)
         cells = np.argwhere(occupied[rows, cols])
@@ -214,13 +225,17 @@ class Controller:
         if np.hypot(*(target_xy - pose[:2])) <= cfg.reach_tolerance:
             return ControlOutput(Action.STOP, reached=True, reachable=True)
         waypoint = self.waypoint(occupied, pose, target_xy, bounds)
-        if waypoint is not None and self.last_blocked:
-            # Blocked where the field leads on: a passage too narrow for the field's headings?
-            actions = self._thread(occupied, pose)
+        if self._explained_bump is not None:
+            # Blocked by what the map shows, where the field leads on: a passage too narrow for the
+            # field's headings? Search the robot's own moves; failing that, mark the bump as ever.
+            actions = self._thread(occupied, pose) if waypoint is not None else None
             if actions:
+                self._explained_bump = None
                 self.threads += 1
                 self._escape = actions[::-1]
                 return self._emit(self._escape.pop(), pose, reached=False, reachable=True)
+            self._settle_bump()
+            waypoint = self.waypoint(occupied, pose, target_xy, bounds)
         if waypoint is None:
             action = self.unwedge(occupied, pose)
             if action is not None:
