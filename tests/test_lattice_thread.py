@@ -104,7 +104,7 @@ def test_the_controller_threads_a_doorway_barely_wider_than_the_robot(monkeypatc
     assert pose[0] > 3.0 and controller.threads >= 1  # through the doorway, by the lattice
     monkeypatch.setattr(controller_module, "THREAD_MOVES", 0)  # no lattice: the field's headings alone
     stuck, _ = run_controller(walled_room())
-    assert stuck[0] < 2.0  # it drives into the corner, which is on the map, again and again
+    assert stuck[0] < 2.0  # it bumps into the doorway's corner, and the bump marks close the doorway
 
 
 def test_a_bump_the_map_explains_is_marked_only_when_no_way_past_it_is_found():
