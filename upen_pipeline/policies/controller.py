@@ -289,11 +289,7 @@ class Controller:
         origin = np.array([rows.start, cols.start])
 
         def clearance_m(points):
-            rc = spec.world_to_cell(points) - origin
-            inside = np.all((rc >= 0) & (rc < clearance.shape), axis=1)
-            out = np.full(len(points), np.inf)
-            out[inside] = clearance[rc[inside, 0], rc[inside, 1]]
-            return out
+            return _cell_values(clearance, origin, spec, points)
 
         heading = next_heading(pose, clearance_m, self.blocked_moves, self.steps, cfg.robot_radius,
                                spec.resolution)
@@ -319,11 +315,7 @@ class Controller:
             return ndimage.map_coordinates(face, rc.T, order=1, mode="constant", cval=0.0)
 
         def field_m(points):
-            rc = spec.world_to_cell(points) - lo
-            inside = np.all((rc >= 0) & (rc < distance.shape), axis=1)
-            out = np.full(len(points), np.inf)
-            out[inside] = distance[rc[inside, 0], rc[inside, 1]]
-            return out
+            return _cell_values(distance, lo, spec, points)
 
         return thread_passage(pose, clearance_m, field_m, cfg.turn_rad, cfg.forward_step, cfg.robot_radius,
                               gain_m=THREAD_GAIN_M, max_moves=THREAD_MOVES,
@@ -379,6 +371,16 @@ class Controller:
         if np.array_equal(cell, t):
             return target_xy
         return spec.cell_to_world(cell + lo)
+
+
+def _cell_values(values: np.ndarray, origin, spec: GridSpec, points) -> np.ndarray:
+    """`values` of a map window whose first cell is `origin`, at the cells of world `points` (k, 2);
+    inf outside the window."""
+    rc = spec.world_to_cell(points) - origin
+    inside = np.all((rc >= 0) & (rc < values.shape), axis=1)
+    out = np.full(len(points), np.inf)
+    out[inside] = values[rc[inside, 0], rc[inside, 1]]
+    return out
 
 
 def _geodesic_field(traversable: np.ndarray, target_rc, resolution: float, speed=None) -> np.ndarray:
