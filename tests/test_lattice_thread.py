@@ -121,3 +121,31 @@ def test_a_bump_the_map_explains_is_marked_only_when_no_way_past_it_is_found():
     fresh.notice_motion(pose, occupied)
     fresh.last_action = Action.MOVE_FORWARD
     assert fresh.notice_motion(pose, np.zeros(SPEC.shape, bool)) and fresh.bumps.any()  # unexplained: at once
+
+
+def test_a_searched_move_that_lands_off_course_is_searched_again_from_where_it_landed(monkeypatch):
+    def drive(push_m: float):
+        """The doorway run, the first searched action landing `push_m` to the side (actuation noise)."""
+        gt = walled_room()
+        occupied, controller = gt == OCCUPIED, Controller(SPEC, ControllerConfig())
+        robot = Robot(ClearanceField(gt, SPEC), RobotConfig(), pose=(1.7, 1.45, np.deg2rad(3.0)))
+        controller.notice_motion(robot.pose, occupied)
+        pushed, bumps_after = False, 0
+        for _ in range(250):
+            out = controller.act(occupied, robot.pose, np.array([4.0, 2.0]))
+            if out.reached:
+                break
+            collided = robot.step(out.action).collided
+            if pushed:
+                bumps_after += int(collided)
+            elif controller.threads:
+                robot.reset(robot.pose + np.array([0.0, push_m, 0.0]))
+                pushed = True
+            controller.notice_motion(robot.pose, occupied)
+        return robot.pose, bumps_after, controller
+
+    pose, bumps, controller = drive(0.08)
+    assert controller.rethreads >= 1 and bumps == 0 and pose[0] > 3.0  # searched anew: through, no bump
+    monkeypatch.setattr(controller_module, "OFF_COURSE_M", np.inf)  # the old moves, driven as searched
+    _, open_loop_bumps, _ = drive(0.08)
+    assert open_loop_bumps >= 1

@@ -6,7 +6,8 @@ waypoint a short way ahead, and turns until the waypoint is within half a turn s
 else moves forward. Forward moves that do not move the agent mark a bump in front of it, so the next
 field routes around what the map did not show; blocked by what the map shows where the field leads on,
 it first searches its own moves for the way through (`lattice`: a passage barely wider than the
-robot); repeated bumps trigger a backing-off turn. When the map
+robot; the moves are checked against where they should have taken the robot, and searched anew
+from where they did: actuation noise); repeated bumps trigger a backing-off turn. When the map
 and the bumps leave the robot no way out of where it stands, it feels for one (`probe`): it turns to
 the most open heading it has not yet tried from there and moves forward. Asked to (`retrace`), it drives
 back along its own trail, the one way known to be open.
@@ -33,6 +34,8 @@ from upen_pipeline.policies.traversable import (
 )
 
 THREAD_MOVES, THREAD_GAIN_M = 6, 1.0  # lattice search: forward moves at most, field metres to gain
+OFF_COURSE_M = 0.02  # a searched move that lands farther than this from where it should, or turned
+# farther than half a turn step from it, was not the move searched: search again from there
 WEDGED_M = 0.4  # a robot whose free region (bumps included) reaches no farther than this is wedged
 
 _NEIGHBOURS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])
@@ -86,16 +89,20 @@ class Controller:
         self._way_back: list[np.ndarray] = []  # trail places still to drive back to, next last
         self.retraces = 0
         self.threads = 0  # blocked moves after which the action lattice found the way through
+        self.rethreads = 0  # searches again on the way, after a move that landed off its course
         self._field: tuple[np.ndarray, np.ndarray] | None = None  # the last field and its window origin
         self._explained_bump: np.ndarray | None = None  # where a bump the map explains would be marked
+        self._course: np.ndarray | None = None  # where a searched move sequence should have the robot now
+        self._thread_goal = 0.0  # the field value (m) the sequence under way must reach
 
     def reset(self) -> None:
-        self._bumps, self.steps, self.escapes, self.probes, self.retraces, self.threads = [], 0, 0, 0, 0, 0
+        self._bumps, self.steps, self.escapes, self.probes, self.retraces = [], 0, 0, 0, 0
+        self.threads = self.rethreads = 0
         self.blocked_moves.clear()
         self.trail.clear()
         self._way_back = []
         self.last_action, self.last_pose, self.consecutive_bumps, self._escape = None, None, 0, []
-        self.last_blocked, self._explained_bump = False, None
+        self.last_blocked, self._explained_bump, self._course = False, None, None
 
     def notice_motion(self, pose: np.ndarray, occupied: np.ndarray | None = None) -> bool:
         """Called each step with the new pose estimate (and the obstacle map the last action was chosen
@@ -121,6 +128,7 @@ class Controller:
                     self._mark_bump(ahead)
                 self.blocked_moves.add(self.steps, self.last_pose)
                 self._escape = []  # a probe's forward move was blocked: the next probe tries another way
+                self._course = None
                 self._way_back = []  # the trail is not the way it was (actuation noise): give it up
         self.last_blocked = blocked
         self.consecutive_bumps = self.consecutive_bumps + 1 if blocked else 0
@@ -219,6 +227,10 @@ class Controller:
         `bounds`: the widest window worth searching (default the whole map); beyond the part of the map
         the agent knows everything is free, so a box around that part finds every way round there is."""
         cfg = self.config
+        if self._course is not None:
+            action = self._follow_thread(occupied, pose)
+            if action is not None:
+                return self._emit(action, pose, reached=False, reachable=True)
         if self._escape:
             return self._emit(self._escape.pop(), pose, reached=False, reachable=True)
         target_xy = np.asarray(target_xy, dtype=float)
@@ -232,8 +244,8 @@ class Controller:
             if actions:
                 self._explained_bump = None
                 self.threads += 1
-                self._escape = actions[::-1]
-                return self._emit(self._escape.pop(), pose, reached=False, reachable=True)
+                self._escape, self._course = actions[::-1], np.asarray(pose, dtype=float).copy()
+                return self._emit(self._follow_thread(occupied, pose), pose, reached=False, reachable=True)
             self._settle_bump()
             waypoint = self.waypoint(occupied, pose, target_xy, bounds)
         if waypoint is None:
@@ -298,9 +310,27 @@ class Controller:
         side = Action.TURN_LEFT if turns > 0 else Action.TURN_RIGHT
         return [Action.MOVE_FORWARD] * 2 + [side] * abs(turns)
 
-    def _thread(self, occupied: np.ndarray, pose) -> list[Action] | None:
+    def _follow_thread(self, occupied: np.ndarray, pose) -> Action | None:
+        """The next searched move; searched anew from `pose` when the moves so far did not land where
+        they should have. None when the sequence is done or no longer finds a way."""
+        cfg = self.config
+        off = (np.hypot(*(pose[:2] - self._course[:2])) > OFF_COURSE_M
+               or abs(wrap_angle(pose[2] - self._course[2])) > cfg.turn_rad / 2)
+        if off:
+            self.rethreads += 1
+            self._escape = (self._thread(occupied, pose, self._thread_goal) or [])[::-1]
+            self._course = np.asarray(pose, dtype=float).copy()
+        if not self._escape:
+            self._course = None
+            return None
+        action = self._escape.pop()
+        self._course = _after(np.asarray(self._course, dtype=float), action, cfg)
+        return action
+
+    def _thread(self, occupied: np.ndarray, pose, goal_m: float | None = None) -> list[Action] | None:
         """The robot's own moves through the way the last field leads (`lattice.thread_passage`), on the
-        map's obstacles and the bumps, or None."""
+        map's obstacles and the bumps, or None; down to the field value `goal_m` (default THREAD_GAIN_M
+        below the robot's), which is kept for searching again on the way."""
         cfg, spec = self.config, self.spec
         rows, cols, _ = self._window(pose, THREAD_MOVES * cfg.forward_step + 2 * cfg.robot_radius)
         blocked = occupied[rows, cols] | self._bumps_in(rows, cols)
@@ -317,8 +347,13 @@ class Controller:
         def field_m(points):
             return _cell_values(distance, lo, spec, points)
 
-        return thread_passage(pose, clearance_m, field_m, cfg.turn_rad, cfg.forward_step, cfg.robot_radius,
-                              gain_m=THREAD_GAIN_M, max_moves=THREAD_MOVES,
+        here = float(field_m(np.asarray(pose[:2], dtype=float)[None])[0])
+        self._thread_goal = here - THREAD_GAIN_M if goal_m is None else goal_m
+        if not here > self._thread_goal:
+            return None  # already as far as the sequence was to take the robot
+        return thread_passage(pose, clearance_m, field_m, cfg.turn_rad, cfg.forward_step,
+                              cfg.robot_radius, gain_m=here - self._thread_goal,
+                              max_moves=THREAD_MOVES,
                               tried=lambda yaw: self.blocked_moves.tried(self.steps, pose[:2], yaw))
 
     def waypoint(self, occupied: np.ndarray, pose: np.ndarray, target_xy: np.ndarray,
@@ -371,6 +406,15 @@ class Controller:
         if np.array_equal(cell, t):
             return target_xy
         return spec.cell_to_world(cell + lo)
+
+
+def _after(pose: np.ndarray, action: Action, config: ControllerConfig) -> np.ndarray:
+    """Where `action` takes a robot at `pose` when the wheels do exactly what is commanded."""
+    x, y, yaw = pose
+    if action == Action.MOVE_FORWARD:
+        return np.array([x + config.forward_step * np.cos(yaw), y + config.forward_step * np.sin(yaw), yaw])
+    turn = {Action.TURN_LEFT: config.turn_rad, Action.TURN_RIGHT: -config.turn_rad}.get(action, 0.0)
+    return np.array([x, y, wrap_angle(yaw + turn)])
 
 
 def _cell_values(values: np.ndarray, origin, spec: GridSpec, points) -> np.ndarray:

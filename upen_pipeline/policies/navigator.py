@@ -96,7 +96,7 @@ class Navigator:
         """What decided this episode's plans: replans per mode, and the policies' own counters."""
         return {"plan_modes": dict(sorted(self.plan_modes.items())), "stalls_detected": self.monitor.stalls,
                 "wedge_probes": self.controller.probes, "retraces": self.controller.retraces,
-                "lattice_threads": self.controller.threads,
+                "lattice_threads": self.controller.threads, "lattice_rethreads": self.controller.rethreads,
                 **self.policy.stats()}
 
     @staticmethod
