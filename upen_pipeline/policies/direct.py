@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners import path_length, paths_to_goal, point_at_distance
+from planners import path_length, point_at_distance
 from upen_pipeline.policies.plan import Plan
 from upen_pipeline.policies.policy import Policy
-from upen_pipeline.policies.upen import UpenParams, grid_space, planning_pose
+from upen_pipeline.policies.upen import UpenParams, goal_paths, grid_space, planning_pose
 
 
 class DirectPolicy(Policy):
@@ -15,6 +15,13 @@ class DirectPolicy(Policy):
 
     def __init__(self, params: UpenParams, robot_radius: float, occupied_threshold: float = 0.5):
         self.params, self.robot_radius, self.occupied_threshold = params, robot_radius, occupied_threshold
+        self.reset()
+
+    def reset(self) -> None:
+        self.longer_searches = 0
+
+    def stats(self) -> dict:
+        return {"longer_searches": self.longer_searches}
 
     def plan(self, view, pose, goal, seed) -> Plan | None:
         p = self.params
@@ -24,10 +31,8 @@ class DirectPolicy(Policy):
         pose = planning_pose(space, pose)
         if pose is None:
             return None
-        paths = paths_to_goal(space, pose[:2], goal, k=p.candidates, planner=p.planner, seed=seed,
-                              max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
-                              goal_bias=p.goal_bias, params=p.planner_params, deadline=deadline)
-        paths = [c.path for c in paths]
+        paths, longer = goal_paths(space, pose[:2], goal, p, seed, deadline=deadline)
+        self.longer_searches += int(longer)
         if not paths:
             return None
         lengths = [path_length(q) for q in paths]
