@@ -199,6 +199,17 @@ class PolicyConfig(_Section):
     explore_variance_of: Literal["free", "occupied"] = "free"
     stg_distance: float = Field(2.5, gt=0.0)
     success_radius: float = Field(0.2, gt=0.0)
+    # Point-goal: STOP this near the goal by the pose estimate. "auto": 0.75 x success_radius with exact
+    # poses (slam.mode gt); with estimated ones a final approach first brings the estimate within 0.05 m,
+    # since the estimate's error adds to where the robot stops (`policies/navigator.py`).
+    stop_within: float | Literal["auto"] = "auto"
+
+    @field_validator("stop_within")
+    @classmethod
+    def _positive_stop(cls, value):
+        if value != "auto" and not value > 0:
+            raise ValueError(f"policy.stop_within must be > 0 m or 'auto', got {value}")
+        return value
     # Progress monitor (policies/progress.py): no net motion of `progress_min_motion_m` and no observed
     # area growth of `progress_min_area_m2` over `progress_window` steps (longer than a replanning period
     # and a full turn in place), or `progress_max_bumps` blocked forward moves within it, is a stall: the

@@ -31,7 +31,8 @@ RANGE_BY_NAME = {"success": _UNIT, "spl": _UNIT, "soft_spl": _UNIT, "called_stop
                  "collisions_per_100_steps": _NON_NEGATIVE, "longest_stall_steps": _NON_NEGATIVE,
                  "stalls_detected": _NON_NEGATIVE, "wedge_probes": _NON_NEGATIVE,
                  "retraces": _NON_NEGATIVE, "lattice_threads": _NON_NEGATIVE,
-                 "lattice_rethreads": _NON_NEGATIVE, "longer_searches": _NON_NEGATIVE}
+                 "lattice_rethreads": _NON_NEGATIVE, "longer_searches": _NON_NEGATIVE,
+                 "final_approaches": _NON_NEGATIVE}
 RANGE_BY_SUFFIX = (("_percent", _PERCENT), ("_share", _UNIT), ("_fraction", _UNIT), ("_unobserved", _UNIT),
                    ("_m2", _NON_NEGATIVE), ("_s", _NON_NEGATIVE), ("_per_step", _NON_NEGATIVE),
                    ("_error_deg", (0.0, 180.0)), ("_distance", _NON_NEGATIVE), ("_to_goal", _NON_NEGATIVE),

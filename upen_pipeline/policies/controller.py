@@ -36,6 +36,7 @@ from upen_pipeline.policies.traversable import (
 THREAD_MOVES, THREAD_GAIN_M = 6, 1.0  # lattice search: forward moves at most, field metres to gain
 OFF_COURSE_M = 0.02  # a searched move that lands farther than this from where it should, or turned
 # farther than half a turn step from it, was not the move searched: search again from there
+APPROACH_MOVES, APPROACHES = 2, 3  # final approach: forward moves at most; approaches per episode
 WEDGED_M = 0.4  # a robot whose free region (bumps included) reaches no farther than this is wedged
 
 _NEIGHBOURS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])
@@ -90,6 +91,8 @@ class Controller:
         self.retraces = 0
         self.threads = 0  # blocked moves after which the action lattice found the way through
         self.rethreads = 0  # searches again on the way, after a move that landed off its course
+        self._approach: list[Action] = []  # the final approach's actions still to take, next last
+        self.approaches = 0
         self._field: tuple[np.ndarray, np.ndarray] | None = None  # the last field and its window origin
         self._explained_bump: np.ndarray | None = None  # where a bump the map explains would be marked
         self._course: np.ndarray | None = None  # where a searched move sequence should have the robot now
@@ -97,7 +100,8 @@ class Controller:
 
     def reset(self) -> None:
         self._bumps, self.steps, self.escapes, self.probes, self.retraces = [], 0, 0, 0, 0
-        self.threads = self.rethreads = 0
+        self.threads = self.rethreads = self.approaches = 0
+        self._approach = []
         self.blocked_moves.clear()
         self.trail.clear()
         self._way_back = []
@@ -128,7 +132,7 @@ class Controller:
                     self._mark_bump(ahead)
                 self.blocked_moves.add(self.steps, self.last_pose)
                 self._escape = []  # a probe's forward move was blocked: the next probe tries another way
-                self._course = None
+                self._course, self._approach = None, []
                 self._way_back = []  # the trail is not the way it was (actuation noise): give it up
         self.last_blocked = blocked
         self.consecutive_bumps = self.consecutive_bumps + 1 if blocked else 0
@@ -310,6 +314,50 @@ class Controller:
         side = Action.TURN_LEFT if turns > 0 else Action.TURN_RIGHT
         return [Action.MOVE_FORWARD] * 2 + [side] * abs(turns)
 
+    @property
+    def approaching(self) -> bool:
+        return bool(self._approach)
+
+    def approach(self, occupied: np.ndarray, pose, goal, within: float) -> Action | None:
+        """The next action of the final approach to `goal`: the turns and at most APPROACH_MOVES forward
+        moves (sweeps clear of the map's obstacles) that end within `within` of it. None when no such
+        moves exist, or after APPROACHES approaches this episode (actuation noise moves the robot
+        elsewhere each time)."""
+        if not self._approach:
+            if self.approaches >= APPROACHES:
+                return None
+            self.approaches += 1
+            cfg, goal = self.config, np.asarray(goal, dtype=float)
+            distance = float(np.hypot(*(goal - pose[:2])))
+            clearance = self._clearance(occupied, pose, APPROACH_MOVES) or _open_space
+
+            def distance_m(points):
+                return np.hypot(*(points - goal).T)
+
+            actions = thread_passage(pose, clearance, distance_m, cfg.turn_rad, cfg.forward_step,
+                                     cfg.robot_radius, gain_m=distance - within, max_moves=APPROACH_MOVES)
+            if not actions:
+                return None
+            self._approach = actions[::-1]
+        return self._emit(self._approach.pop(), pose, reached=False, reachable=True).action
+
+    def _clearance(self, occupied: np.ndarray, pose, moves: int):
+        """Clearance (m, bilinear) to the faces of the map's obstacles and the bumps around `pose`, as a
+        function of world points, within reach of `moves` forward moves; None when nothing is there."""
+        cfg, spec = self.config, self.spec
+        rows, cols, _ = self._window(pose, moves * cfg.forward_step + 2 * cfg.robot_radius)
+        blocked = occupied[rows, cols] | self._bumps_in(rows, cols)
+        if not blocked.any():
+            return None
+        face = (obstacle_distance(blocked) - 0.5) * spec.resolution  # m from each cell centre to a face
+        origin = np.array([rows.start, cols.start])
+
+        def clearance_m(points):
+            rc = spec.world_to_continuous(points) - origin - 0.5  # fractional cell-centre coordinates
+            return ndimage.map_coordinates(face, rc.T, order=1, mode="constant", cval=0.0)
+
+        return clearance_m
+
     def _follow_thread(self, occupied: np.ndarray, pose) -> Action | None:
         """The next searched move; searched anew from `pose` when the moves so far did not land where
         they should have. None when the sequence is done or no longer finds a way."""
@@ -332,17 +380,10 @@ class Controller:
         map's obstacles and the bumps, or None; down to the field value `goal_m` (default THREAD_GAIN_M
         below the robot's), which is kept for searching again on the way."""
         cfg, spec = self.config, self.spec
-        rows, cols, _ = self._window(pose, THREAD_MOVES * cfg.forward_step + 2 * cfg.robot_radius)
-        blocked = occupied[rows, cols] | self._bumps_in(rows, cols)
-        if self._field is None or not blocked.any():
+        clearance_m = self._clearance(occupied, pose, THREAD_MOVES)
+        if self._field is None or clearance_m is None:
             return None
-        face = (obstacle_distance(blocked) - 0.5) * spec.resolution  # m from each cell centre to a face
-        origin = np.array([rows.start, cols.start])
         distance, lo = self._field
-
-        def clearance_m(points):
-            rc = spec.world_to_continuous(points) - origin - 0.5  # fractional cell-centre coordinates
-            return ndimage.map_coordinates(face, rc.T, order=1, mode="constant", cval=0.0)
 
         def field_m(points):
             return _cell_values(distance, lo, spec, points)
@@ -415,6 +456,11 @@ def _after(pose: np.ndarray, action: Action, config: ControllerConfig) -> np.nda
         return np.array([x + config.forward_step * np.cos(yaw), y + config.forward_step * np.sin(yaw), yaw])
     turn = {Action.TURN_LEFT: config.turn_rad, Action.TURN_RIGHT: -config.turn_rad}.get(action, 0.0)
     return np.array([x, y, wrap_angle(yaw + turn)])
+
+
+def _open_space(points) -> np.ndarray:
+    """The clearance where nothing is near."""
+    return np.full(len(points), np.inf)
 
 
 def _cell_values(values: np.ndarray, origin, spec: GridSpec, points) -> np.ndarray:

@@ -32,6 +32,16 @@ GIVE_UP_M = 0.3  # a goal its policy gives up on arrival (a frontier) is given u
 JUST_PLANNED = 3  # steps after a plan in which being stuck means "look around", not "replan again"
 RETRACE_M = 1.5  # how far a robot stalled twice in one place drives back along its trail
 STALLED_AGAIN_M = 1.0  # a stall this near the last one is in the same place
+NEAR_GOAL = 0.75  # of the success radius: where an agent that knows its pose stops
+ESTIMATED_STOP_M = 0.05  # `policy.stop_within` "auto" with estimated poses
+
+
+def stop_within(config: Config) -> float:
+    """How near the goal (m, by the pose estimate) the agent stops: see `policy.stop_within`."""
+    p = config.policy
+    if p.stop_within != "auto":
+        return float(p.stop_within)
+    return NEAR_GOAL * p.success_radius if config.slam.mode == "gt" else ESTIMATED_STOP_M
 
 
 class Navigator:
@@ -40,6 +50,7 @@ class Navigator:
         p = config.policy
         self.replan_every = p.replan_every_explore if task == "explore" else p.replan_every_pointnav
         self.controller = Controller(spec, ControllerConfig.for_robot(config.robot))
+        self.stop_within = stop_within(config)
         self.monitor = ProgressMonitor(ProgressConfig.from_policy(p))
         self.reset()
 
@@ -97,6 +108,7 @@ class Navigator:
         return {"plan_modes": dict(sorted(self.plan_modes.items())), "stalls_detected": self.monitor.stalls,
                 "wedge_probes": self.controller.probes, "retraces": self.controller.retraces,
                 "lattice_threads": self.controller.threads, "lattice_rethreads": self.controller.rethreads,
+                "final_approaches": self.controller.approaches,
                 **self.policy.stats()}
 
     @staticmethod
@@ -152,8 +164,12 @@ class Navigator:
 
     def _control(self, mapper: Mapper, pose) -> Action:
         goal_distance = np.hypot(*(self.goal - pose[:2])) if self.goal is not None else np.inf
-        if goal_distance <= self.config.policy.success_radius * 0.75:
+        if goal_distance <= self.stop_within:
             return Action.STOP
+        if goal_distance <= NEAR_GOAL * self.config.policy.success_radius or self.controller.approaching:
+            # Where a robot that knows its pose would stop: with an estimated pose, the few moves that
+            # end nearest the goal first (the estimate's error adds to the stopping distance).
+            return self.controller.approach(mapper.occupied, pose, self.goal, self.stop_within) or Action.STOP
         back = self.controller.retrace_step(pose)
         if back is not None:
             return back
