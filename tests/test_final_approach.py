@@ -54,7 +54,8 @@ def test_with_an_estimated_pose_the_agent_stops_nearer_the_goal(two_rooms):
     def run(mode):
         cfg = two_rooms.config("pointnav", "policy.method=direct", "eval.steps=200", f"slam.mode={mode}")
         env = two_rooms.env(cfg, "pointnav")
-        return run_episode(cfg, "pointnav", two_rooms.pointnav_episode(env), env=env, agent=Agent(cfg, "pointnav"))
+        episode = two_rooms.pointnav_episode(env)
+        return run_episode(cfg, "pointnav", episode, env=env, agent=Agent(cfg, "pointnav"))
 
     exact, estimated = run("gt"), run("odometry")  # noise-free odometry: the estimate is the truth
     assert exact["success"] == estimated["success"] == 1.0

@@ -4,7 +4,8 @@ that the grid has; one longer search finds it, and none is tried where the grid 
 import numpy as np
 
 from planners import GridPlanningSpace
-from upen_pipeline.policies.upen import UpenParams, goal_paths
+from upen_pipeline.policies.direct import goal_paths
+from upen_pipeline.policies.upen import UpenParams
 
 RES, SIZE_M = 0.05, 12.0
 START, GOAL = (0.5, 6.0), (11.5, 6.0)

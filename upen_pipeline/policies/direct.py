@@ -4,10 +4,33 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners import path_length, point_at_distance
+from planners import GridPlanningSpace, path_length, paths_to_goal, point_at_distance
 from upen_pipeline.policies.plan import Plan
 from upen_pipeline.policies.policy import Policy
-from upen_pipeline.policies.upen import UpenParams, goal_paths, grid_space, planning_pose
+from upen_pipeline.policies.upen import UpenParams, grid_space, planning_pose
+
+LONGER_SEARCH = 8  # a search to the goal on the observed map that found nothing where the grid has a way:
+# this many times the iterations, once. The sampler's budget misses long ways round through doorways: on
+# `pointnav-hard` `test:1` 2500 RRT iterations found none of a 19 m way the grid had, 20000 found it in
+# 0.1 s. Not for UPEN's own candidates on the belief: there a way its search misses is one the prediction
+# makes doubtful, and the chain's next planner, on the observed map, is the one that got through (`test:9`:
+# with the longer search on the belief, UPEN kept choosing predicted ways and timed out).
+
+
+def goal_paths(space: GridPlanningSpace, start_xy, goal, p: UpenParams, seed: int,
+               deadline: float | None = None) -> tuple[list[np.ndarray], bool]:
+    """Up to `p.candidates` paths to `goal`, and whether the longer search was needed to find any (only
+    when the candidates' search found none and the grid has a way; its one path is the candidate, in
+    what is left of the time before `deadline`)."""
+    common = dict(planner=p.planner, time_limit=p.time_limit, range_m=p.range_m, goal_bias=p.goal_bias,
+                  params=p.planner_params)
+    found = paths_to_goal(space, start_xy, goal, k=p.candidates, seed=seed, max_iterations=p.max_iterations,
+                          deadline=deadline, **common)
+    if found or not space.maybe_connected(start_xy, goal):
+        return [c.path for c in found], False
+    found = paths_to_goal(space, start_xy, goal, k=1, seed=seed + 1,
+                          max_iterations=LONGER_SEARCH * p.max_iterations, deadline=deadline, **common)
+    return [c.path for c in found], bool(found)
 
 
 class DirectPolicy(Policy):

@@ -70,7 +70,5 @@ class Chain(Policy):
     def stats(self) -> dict:
         out: dict = {}
         for policy in self._members():
-            for key, value in policy.stats().items():  # counters several members keep are summed
-                counts = type(value) is int and type(out.get(key)) is int
-                out[key] = out[key] + value if counts else value
+            out.update(policy.stats())
         return out

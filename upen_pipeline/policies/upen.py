@@ -119,27 +119,6 @@ def planning_pose(space: GridPlanningSpace, pose) -> np.ndarray | None:
     return None if start is None else np.array([start[0], start[1], pose[2]])
 
 
-LONGER_SEARCH = 8  # a point-goal search that found nothing where the grid has a way: this many times the
-# iterations, once. The sampler's budget misses long ways round through doorways: on `pointnav-hard`
-# `test:1` 2500 RRT iterations found none of a 19 m way the grid had, 20000 found it in 0.1 s.
-
-
-def goal_paths(space: GridPlanningSpace, start_xy, goal, p: UpenParams, seed: int, objective_factory=None,
-               deadline: float | None = None) -> tuple[list[np.ndarray], bool]:
-    """Up to `p.candidates` paths to `goal`, and whether the longer search was needed to find any (only
-    when the candidates' search found none and the grid has a way; its one path is the candidate, in
-    what is left of the time before `deadline`)."""
-    common = dict(planner=p.planner, time_limit=p.time_limit, range_m=p.range_m, goal_bias=p.goal_bias,
-                  objective_factory=objective_factory, params=p.planner_params)
-    found = paths_to_goal(space, start_xy, goal, k=p.candidates, seed=seed, max_iterations=p.max_iterations,
-                          deadline=deadline, **common)
-    if found or not space.maybe_connected(start_xy, goal):
-        return [c.path for c in found], False
-    found = paths_to_goal(space, start_xy, goal, k=1, seed=seed + 1,
-                          max_iterations=LONGER_SEARCH * p.max_iterations, deadline=deadline, **common)
-    return [c.path for c in found], bool(found)
-
-
 def mean_along(values: np.ndarray, path: np.ndarray, spec: GridSpec) -> float:
     cells = path_cells(path, spec.origin_xy, spec.resolution, spec.shape)
     return float(values[cells[:, 0], cells[:, 1]].mean()) if len(cells) else 0.0
@@ -392,19 +371,21 @@ class UpenPointNav(_UpenPolicy):
 
     def reset(self) -> None:
         super().reset()
-        self.replans, self.sigma_decisive, self.longer_searches = 0, 0, 0
+        self.replans, self.sigma_decisive = 0, 0
 
     def stats(self) -> dict:
-        return {**super().stats(), "ucb_replans": self.replans, "sigma_decisive": self.sigma_decisive,
-                "longer_searches": self.longer_searches}
+        return {**super().stats(), "ucb_replans": self.replans, "sigma_decisive": self.sigma_decisive}
 
     def choose(self, space: GridPlanningSpace, members: np.ndarray, pose, goal, seed: int, spec: GridSpec,
                objective_factory=None, deadline: float | None = None) -> Plan | None:
         """The best of the candidate paths to `goal` on `space`; `members` (N, h, w) P(occupied) on `spec`;
         every solve ends by `deadline` (perf_counter s; None: unbounded)."""
         p = self.params
-        paths, longer = goal_paths(space, pose[:2], goal, p, seed, objective_factory, deadline)
-        self.longer_searches += int(longer)
+        paths = paths_to_goal(space, pose[:2], goal, k=p.candidates, planner=p.planner, seed=seed,
+                              max_iterations=p.max_iterations, time_limit=p.time_limit, range_m=p.range_m,
+                              goal_bias=p.goal_bias, objective_factory=objective_factory,
+                              params=p.planner_params, deadline=deadline)
+        paths = [c.path for c in paths]
         # The goal is never dropped: when every candidate leads to where the agent got stuck, all stay.
         paths = self._reachable(paths, [point_at_distance(q, p.stg_distance) for q in paths]) or paths
         if not paths:
