@@ -62,6 +62,17 @@ def test_no_sequence_through_a_slot_narrower_than_the_robot():
                           gain_m=1.9, max_moves=8) is None
 
 
+def test_where_the_map_puts_the_robot_too_near_it_moves_on_without_going_nearer():
+    clearance = slot_clearance(0.24)
+    pose = (1.2, 0.09, 0.0)  # in the slot, 0.15 m from its side by the map: less than the radius
+    assert clearance(np.array([pose[:2]]))[0] < RADIUS
+    actions = thread_passage(pose, clearance, field, TURN, STEP, RADIUS, gain_m=1.0, max_moves=8)
+    assert actions is not None  # the map is a few cm off where the robot stands: it still gets out
+    end, sweeps = drive(pose, actions)
+    assert end[0] >= 1.2 + 1.0 - 1e-9
+    assert all(clearance(s).min() >= 0.15 - 1e-9 for s in sweeps)  # never nearer than it stood
+
+
 def test_a_first_move_known_to_be_blocked_is_not_tried_again():
     open_space = lambda points: np.full(len(points), 10.0)  # noqa: E731
     free = thread_passage((0.0, 0.0, 0.0), open_space, field, TURN, STEP, RADIUS, gain_m=0.2)

@@ -7,6 +7,9 @@ forward moves of 25 cm), and a heading that the field gives rarely lands the rob
 into the cabinet's corner, and the corner is on the map. Here the robot's moves themselves are
 searched, best first: a turn by any number of steps, then one forward move, whose sweep keeps the
 robot's radius from every obstacle on the map; the sequence that ends lowest on the field wins.
+Where the map puts the robot nearer than its radius to an obstacle (the map a few cm off, in such a
+passage), a move may keep the room the robot has but never go nearer: with the radius required from
+the first sample on, no move at all was clear, and the bump marks closed the passage.
 """
 
 from __future__ import annotations
@@ -54,7 +57,10 @@ def thread_passage(pose, clearance_m: Points, field_m: Points, turn_rad: float, 
         headings = yaw + offsets * turn_rad
         direction = np.stack([np.cos(headings), np.sin(headings)], axis=-1)  # (n, 2)
         sweep = np.array([x, y]) + direction[:, None, :] * along[None, :, None]  # (n, s, 2)
-        clear = clearance_m(sweep.reshape(-1, 2)).reshape(len(headings), -1).min(axis=1) >= radius
+        # Where the map puts the robot nearer than its radius to an obstacle (the map is a few cm off
+        # there: the robot stands where it is), a move may keep what room there is, never go nearer.
+        floor = min(radius, float(clearance_m(np.array([[x, y]]))[0]))
+        clear = clearance_m(sweep.reshape(-1, 2)).reshape(len(headings), -1).min(axis=1) >= floor - 1e-9
         if moves == 0 and tried is not None:
             clear &= ~np.array([tried(h) for h in headings])
         ends = sweep[:, -1]
