@@ -21,7 +21,7 @@ import numpy as np
 from scipy import ndimage
 
 from upen_pipeline.actions import Action
-from upen_pipeline.geometry import GridSpec, wrap_angle
+from upen_pipeline.geometry import GridSpec, compose, wrap_angle
 from upen_pipeline.policies.lattice import thread_passage
 from upen_pipeline.policies.probe import RAY_M, BlockedMoves, next_heading
 from upen_pipeline.policies.trail import Trail
@@ -372,7 +372,7 @@ class Controller:
             self._course = None
             return None
         action = self._escape.pop()
-        self._course = _after(np.asarray(self._course, dtype=float), action, cfg)
+        self._course = _after(self._course, action, cfg)
         return action
 
     def _thread(self, occupied: np.ndarray, pose, goal_m: float | None = None) -> list[Action] | None:
@@ -451,11 +451,9 @@ class Controller:
 
 def _after(pose: np.ndarray, action: Action, config: ControllerConfig) -> np.ndarray:
     """Where `action` takes a robot at `pose` when the wheels do exactly what is commanded."""
-    x, y, yaw = pose
-    if action == Action.MOVE_FORWARD:
-        return np.array([x + config.forward_step * np.cos(yaw), y + config.forward_step * np.sin(yaw), yaw])
+    forward = config.forward_step if action == Action.MOVE_FORWARD else 0.0
     turn = {Action.TURN_LEFT: config.turn_rad, Action.TURN_RIGHT: -config.turn_rad}.get(action, 0.0)
-    return np.array([x, y, wrap_angle(yaw + turn)])
+    return compose(pose, (forward, 0.0, turn))
 
 
 def _open_space(points) -> np.ndarray:

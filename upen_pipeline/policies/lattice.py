@@ -57,10 +57,11 @@ def thread_passage(pose, clearance_m: Points, field_m: Points, turn_rad: float, 
         headings = yaw + offsets * turn_rad
         direction = np.stack([np.cos(headings), np.sin(headings)], axis=-1)  # (n, 2)
         sweep = np.array([x, y]) + direction[:, None, :] * along[None, :, None]  # (n, s, 2)
+        here, *along_sweeps = clearance_m(np.vstack([[x, y], sweep.reshape(-1, 2)]))  # one map query
         # Where the map puts the robot nearer than its radius to an obstacle (the map is a few cm off
         # there: the robot stands where it is), a move may keep what room there is, never go nearer.
-        floor = min(radius, float(clearance_m(np.array([[x, y]]))[0]))
-        clear = clearance_m(sweep.reshape(-1, 2)).reshape(len(headings), -1).min(axis=1) >= floor - 1e-9
+        floor = min(radius, float(here))
+        clear = np.reshape(along_sweeps, (len(headings), -1)).min(axis=1) >= floor - 1e-9
         if moves == 0 and tried is not None:
             clear &= ~np.array([tried(h) for h in headings])
         ends = sweep[:, -1]
