@@ -22,6 +22,7 @@ from scipy import ndimage
 
 from upen_pipeline.actions import Action
 from upen_pipeline.geometry import GridSpec, compose, wrap_angle
+from upen_pipeline.policies.bump_marks import BumpMarks
 from upen_pipeline.policies.lattice import thread_passage
 from upen_pipeline.policies.probe import RAY_M, BlockedMoves, next_heading
 from upen_pipeline.policies.trail import Trail
@@ -77,7 +78,7 @@ class Controller:
     def __init__(self, spec: GridSpec, config: ControllerConfig | None = None):
         self.spec = spec
         self.config = config or ControllerConfig()
-        self._bumps: list[tuple[int, slice, slice]] = []  # (step, rows, cols) of each bump
+        self.bump_marks = BumpMarks(spec, self.config.bump_radius, self.config.bump_lifetime)
         self.steps, self.escapes = 0, 0
         self.last_action: Action | None = None
         self.last_pose: np.ndarray | None = None
@@ -99,7 +100,8 @@ class Controller:
         self._thread_goal = 0.0  # the field value (m) the sequence under way must reach
 
     def reset(self) -> None:
-        self._bumps, self.steps, self.escapes, self.probes, self.retraces = [], 0, 0, 0, 0
+        self.bump_marks.clear()
+        self.steps, self.escapes, self.probes, self.retraces = 0, 0, 0, 0
         self.threads = self.rethreads = self.approaches = 0
         self._approach = []
         self.blocked_moves.clear()
@@ -201,28 +203,15 @@ class Controller:
         return self._emit(action, pose, reached=False, reachable=True).action
 
     def _mark_bump(self, xy: np.ndarray) -> None:
-        rc = self.spec.world_to_cell(xy)
-        r = max(1, int(np.ceil(self.config.bump_radius / self.spec.resolution)))
-        rows = slice(max(rc[0] - r, 0), min(rc[0] + r + 1, self.spec.shape[0]))
-        cols = slice(max(rc[1] - r, 0), min(rc[1] + r + 1, self.spec.shape[1]))
-        self._bumps.append((self.steps, rows, cols))
+        self.bump_marks.mark(xy, self.steps)
 
     @property
     def bumps(self) -> np.ndarray:
-        """(H, W) cells where recent forward moves were blocked; bumps expire after `bump_lifetime` steps
-        (what blocked the robot may have been a map error that later observations correct)."""
-        return self._bumps_in(slice(0, self.spec.shape[0]), slice(0, self.spec.shape[1]))
+        """(H, W) cells where recent forward moves were blocked (`bump_marks`: they expire)."""
+        return self.bump_marks.mask(self.steps)
 
     def _bumps_in(self, rows: slice, cols: slice) -> np.ndarray:
-        """The bump mask of one window only: the per-step field never needs the whole map."""
-        self._bumps = [b for b in self._bumps if self.steps - b[0] < self.config.bump_lifetime]
-        mask = np.zeros((rows.stop - rows.start, cols.stop - cols.start), dtype=bool)
-        for _, r, c in self._bumps:
-            r0, r1 = max(r.start, rows.start) - rows.start, min(r.stop, rows.stop) - rows.start
-            c0, c1 = max(c.start, cols.start) - cols.start, min(c.stop, cols.stop) - cols.start
-            if r1 > r0 and c1 > c0:
-                mask[r0:r1, c0:c1] = True
-        return mask
+        return self.bump_marks.mask(self.steps, rows, cols)
 
     def act(self, occupied: np.ndarray, pose: np.ndarray, target_xy: np.ndarray,
             bounds: tuple[slice, slice] | None = None) -> ControlOutput:
