@@ -55,3 +55,22 @@ def test_observed_cells_do_not_count_and_agreeing_members_are_certain(cfg):
     assert q["uncertain_fraction_unobserved"] == 0.0  # no disagreement anywhere
     assert np.isnan(q["variance_error_spearman"])  # constant variance: no ranking to correlate
     assert q["predicted_free_outside_m2"] == 0.0
+    assert q["free_predicted_outside_m2"] == 0.0
+
+
+def test_floor_the_members_call_outside_is_measured(cfg):
+    mapper = Mapper(cfg, ensemble=SimpleNamespace(members=4))
+    probs = np.zeros((4, 3, 32, 32), np.float32)
+    probs[:, FREE] = 1.0
+    probs[:, :, :, 16:] = 0.0
+    probs[:, UNKNOWN, :, 16:] = 1.0  # the right half of the crop: "outside the building", all agree
+    mapper.maps.update(probs, np.zeros(3))
+    gt = np.full(mapper.spec.shape, FREE, np.uint8)
+    gt[:, 40:] = UNKNOWN  # but the building ends 8 columns further right
+    truth = SimpleNamespace(gt_map=gt, spec=mapper.spec, start_pose=np.zeros(3))
+    q = uncertainty_quality(mapper, truth)
+    void = mapper.maps.predicted.copy()
+    void[:, :32] = False  # crop columns 16.. land on map columns 32..
+    expected = (void & (gt == FREE)).sum() * mapper.spec.cell_area  # map columns 32..39 of the crop's rows
+    assert expected > 0 and q["free_predicted_outside_m2"] == pytest.approx(expected)
+    assert q["predicted_free_outside_m2"] == 0.0  # nothing believed free lies outside

@@ -302,6 +302,7 @@ MAP_METRICS = (
     Metric("Uncertain (%)", "uncertain_fraction_unobserved", scale=100.0, snapshot=True),
     Metric("ρ(var, err)", "variance_error_spearman", snapshot=True),
     Metric("Free outside (m²)", "predicted_free_outside_m2", snapshot=True),
+    Metric("Floor called outside (m²)", "free_predicted_outside_m2", snapshot=True),
 )
 COVERAGE_METRICS = (
     Metric("Cov (m²)", "coverage_m2", snapshot=True),

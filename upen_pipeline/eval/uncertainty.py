@@ -6,7 +6,10 @@ has not observed:
 - `variance_error_spearman`: Spearman correlation of that variance with the absolute error of the
   mean belief |P(occupied) - [GT occupied]| (does the ensemble know where it is wrong?);
 and over the whole map:
-- `predicted_free_outside_m2`: area the belief labels free where the GT is outside the building.
+- `predicted_free_outside_m2`: area the belief labels free where the GT is outside the building;
+- `free_predicted_outside_m2`: the mirror, GT-free floor the belief puts outside the building
+  (predicted void, unobserved). Void carries no exploration value and blocks planning, so this is
+  floor the agent is kept from: members that agree on it hide it from the uncertainty too.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ UNCERTAIN_VARIANCE = 0.01
 
 
 def uncertainty_quality(mapper, truth, belief_classes: np.ndarray | None = None) -> dict:
-    """The three figures above for an agent's `mapper` against the episode's ground truth `truth`;
+    """The four figures above for an agent's `mapper` against the episode's ground truth `truth`;
     `belief_classes`: the mapper's belief labels when the caller already has them."""
     spec = mapper.spec
     gt = resample_to(truth.gt_map, truth.spec, spec, between(truth.start_pose, np.zeros(3)))
@@ -41,4 +44,6 @@ def uncertainty_quality(mapper, truth, belief_classes: np.ndarray | None = None)
     belief = mapper.belief_classes() if belief_classes is None else belief_classes
     outside_free = (belief == FREE) & (gt == UNKNOWN)
     out["predicted_free_outside_m2"] = float(outside_free.sum() * spec.cell_area)
+    floor_void = mapper.view(window).void & (gt_w == FREE)
+    out["free_predicted_outside_m2"] = float(floor_void.sum() * spec.cell_area)
     return out
