@@ -280,7 +280,8 @@ def test_a_wedge_marks_the_goal_that_led_the_robot_there_unreachable():
     navigator.act(mapper, pose, timer)
     stg = navigator.plan.stg.copy()
     for angle in np.linspace(0.0, 2 * np.pi, 16, endpoint=False):  # bumps all round: wedged
-        navigator.controller._mark_bump(0.3 * np.array([np.cos(angle), np.sin(angle)]))
+        navigator.controller.bump_marks.mark(0.3 * np.array([np.cos(angle), np.sin(angle)]),
+                                           navigator.controller.steps)
     navigator.act(mapper, pose, timer)
     assert navigator.controller.probes == 1 and navigator.stats()["wedge_probes"] == 1
     frontier = navigator.policy.policies[0]

@@ -29,8 +29,8 @@ class BumpMarks:
 
     def mask(self, step: int, rows: slice | None = None, cols: slice | None = None) -> np.ndarray:
         """(h, w) bool: the marks alive at `step` in the window `rows`, `cols` (default the whole map)."""
-        rows = rows or slice(0, self.spec.shape[0])
-        cols = cols or slice(0, self.spec.shape[1])
+        rows = slice(0, self.spec.shape[0]) if rows is None else rows
+        cols = slice(0, self.spec.shape[1]) if cols is None else cols
         self._marks = [m for m in self._marks if step - m[0] < self.lifetime]
         out = np.zeros((rows.stop - rows.start, cols.stop - cols.start), dtype=bool)
         for _, r, c in self._marks:

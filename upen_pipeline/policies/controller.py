@@ -131,7 +131,7 @@ class Controller:
                 if occupied is not None and self._explained(occupied, self.last_pose):
                     self._explained_bump = ahead  # marked unless `act` finds the way past it
                 else:
-                    self._mark_bump(ahead)
+                    self.bump_marks.mark(ahead, self.steps)
                 self.blocked_moves.add(self.steps, self.last_pose)
                 self._escape = []  # a probe's forward move was blocked: the next probe tries another way
                 self._course, self._approach = None, []
@@ -150,7 +150,7 @@ class Controller:
     def _settle_bump(self) -> None:
         """Mark the explained bump that no search got past."""
         if self._explained_bump is not None:
-            self._mark_bump(self._explained_bump)
+            self.bump_marks.mark(self._explained_bump, self.steps)
             self._explained_bump = None
 
     def _explained(self, occupied: np.ndarray, pose) -> bool:
@@ -202,16 +202,10 @@ class Controller:
             action = Action.MOVE_FORWARD
         return self._emit(action, pose, reached=False, reachable=True).action
 
-    def _mark_bump(self, xy: np.ndarray) -> None:
-        self.bump_marks.mark(xy, self.steps)
-
     @property
     def bumps(self) -> np.ndarray:
         """(H, W) cells where recent forward moves were blocked (`bump_marks`: they expire)."""
         return self.bump_marks.mask(self.steps)
-
-    def _bumps_in(self, rows: slice, cols: slice) -> np.ndarray:
-        return self.bump_marks.mask(self.steps, rows, cols)
 
     def act(self, occupied: np.ndarray, pose: np.ndarray, target_xy: np.ndarray,
             bounds: tuple[slice, slice] | None = None) -> ControlOutput:
@@ -278,7 +272,7 @@ class Controller:
         """Whether the map and the bumps leave the robot no way farther than WEDGED_M from where it is."""
         res = self.spec.resolution
         rows, cols, a = self._window(pose, 2 * WEDGED_M)
-        blocked = occupied[rows, cols] | self._bumps_in(rows, cols)
+        blocked = occupied[rows, cols] | self.bump_marks.mask(self.steps, rows, cols)
         radius = clearance_radius(self.config.robot_radius, res) / res
         free = free_space(blocked, radius, [a])
         labels, _ = ndimage.label(free)
@@ -335,7 +329,7 @@ class Controller:
         function of world points, within reach of `moves` forward moves; None when nothing is there."""
         cfg, spec = self.config, self.spec
         rows, cols, _ = self._window(pose, moves * cfg.forward_step + 2 * cfg.robot_radius)
-        blocked = occupied[rows, cols] | self._bumps_in(rows, cols)
+        blocked = occupied[rows, cols] | self.bump_marks.mask(self.steps, rows, cols)
         if not blocked.any():
             return None
         face = (obstacle_distance(blocked) - 0.5) * spec.resolution  # m from each cell centre to a face
@@ -409,7 +403,7 @@ class Controller:
             if not (0 <= t[0] < hi[0] - lo[0] and 0 <= t[1] < hi[1] - lo[1]):
                 return None
             rows, cols = slice(lo[0], hi[0]), slice(lo[1], hi[1])
-            blocked = occupied[rows, cols] | self._bumps_in(rows, cols)
+            blocked = occupied[rows, cols] | self.bump_marks.mask(self.steps, rows, cols)
             clearance = obstacle_distance(blocked)
             radius = clearance_radius(cfg.robot_radius, spec.resolution) / spec.resolution
             window = free_space(blocked, radius, [a, t], distance=clearance)
