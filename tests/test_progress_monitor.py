@@ -20,6 +20,7 @@ from upen_pipeline.policies.frontier import FrontierPolicy
 from upen_pipeline.policies.navigator import Navigator
 from upen_pipeline.policies.progress import ProgressConfig, ProgressMonitor, UnreachablePlaces
 from upen_pipeline.policies.registry import make_policy
+from upen_pipeline.policies.rescue import CoverageRescue, OpeningFrontiers, RescueConfig
 from upen_pipeline.policies.upen import UpenExplore, UpenParams, UpenPointNav, grid_space
 
 SMALL = ProgressConfig(window=10, min_motion_m=0.5, min_area_m2=0.5, max_bumps=3)
@@ -300,3 +301,64 @@ def test_a_second_stall_in_the_same_place_sends_the_robot_back_along_its_trail()
     assert navigator.controller.retracing
     assert actions[-1] in (Action.TURN_LEFT, Action.TURN_RIGHT)  # turning round to drive back
     np.testing.assert_allclose(navigator.controller._way_back[-1], (-0.25, 0.0))
+
+
+# -- the coverage rescue ---------------------------------------------------------------------------
+def test_the_rescue_starts_after_a_window_without_new_map_and_ends_once_the_map_has_grown():
+    rescue = CoverageRescue(RescueConfig(window=10, min_area_m2=0.5, area_m2=2.0), 0.18)
+    starts = [t + 1 for t in range(15) if rescue.update(5.0)]
+    assert starts == [11] and rescue.active and rescue.rescues == 1  # moving about is no progress here
+    for area in (5.5, 6.5, 6.9):
+        rescue.update(area)
+        assert rescue.active
+    rescue.update(7.0)  # 2 m^2 more than when it started
+    assert not rescue.active
+    rescue.reset()
+    assert not rescue.active and rescue.rescues == 0
+
+
+def test_a_rescue_that_reveals_nothing_for_a_window_hands_back():
+    rescue = CoverageRescue(RescueConfig(window=10, min_area_m2=0.5, area_m2=2.0), 0.18)
+    starts = [t + 1 for t in range(25) if rescue.update(5.0)]
+    assert starts == [11] and not rescue.active  # the second silent window ended it
+    assert not any(CoverageRescue(RescueConfig(0, 0.5, 2.0), 0.18).update(5.0) for _ in range(50))
+
+
+def test_the_rescue_goes_to_the_observed_frontier_that_the_prediction_hides(two_rooms):
+    """FBE on the fused map goes to the edge of what the prediction calls free; when that reveals
+    nothing for a window, the rescue's replans go to the observed map's own frontier instead."""
+    config = small_config("policy.method=fbe", "policy.progress_window=0", "policy.rescue_window=20")
+    mapper = Mapper(config, two_rooms.ensemble(config))
+    free_square(mapper, 1.0)
+    all_free = np.zeros((4, 3, *config.mapping.crop_shape), np.float32)
+    all_free[:, FREE] = 1.0  # a confident prediction of free floor 4 m around
+    mapper.maps.update(all_free, np.zeros(3))
+    navigator = Navigator(config, "explore", make_policy(config, "explore"), mapper.spec)
+    navigator.reset()
+    pose, timer = np.zeros(3), StepTimer()
+    navigator.act(mapper, pose, timer)
+    assert np.abs(navigator.plan.stg).max() > 3.0  # the prediction's edge
+    for _ in range(20):  # the map does not grow
+        navigator.act(mapper, pose, timer)
+    assert navigator.stats()["rescues"] == 1
+    assert navigator.stats()["plan_modes"].get("rescue: frontier") == 1
+    assert np.abs(navigator.plan.stg).max() == pytest.approx(1.0, abs=0.1)  # the observed square's edge
+    free_square(mapper, 1.5)  # the map grows by more than 2 m^2: the method decides again
+    navigator.act(mapper, pose, timer)
+    navigator.since_plan = navigator.replan_every
+    navigator.act(mapper, pose, timer)
+    assert not navigator.rescue.active and navigator.stats()["plan_modes"].get("frontier", 0) >= 2
+
+
+def test_the_rescue_prefers_a_frontier_onto_the_unknown_rest_over_a_pocket_behind_furniture():
+    mapper = Mapper(small_config())
+    classes = free_square(mapper, 3.0, write=False)
+    r, c = mapper.spec.world_to_cell([1.8, 0.0])
+    classes[r - 12:r + 12, c - 12:c + 12] = OCCUPIED  # a cabinet 1.8 m ahead, its inside never seen
+    classes[r - 10:r + 10, c - 12:c + 10] = 0  # nor its near side: a frontier onto 1 m^2 of unknown
+    write_classes(mapper, classes)
+    view, pose = mapper.view(whole(mapper)), np.zeros(3)
+    nearest = FrontierPolicy().plan(view, pose, None, 0)
+    assert np.hypot(*(nearest.stg - [1.2, 0.0])) < 0.3  # nearest-first: the pocket
+    opening = OpeningFrontiers().plan(view, pose, None, 0)
+    assert np.abs(opening.stg).max() == pytest.approx(3.0, abs=0.1)  # the square's edge

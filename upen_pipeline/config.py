@@ -218,6 +218,14 @@ class PolicyConfig(_Section):
     progress_min_motion_m: float = Field(0.5, ge=0.0)
     progress_min_area_m2: float = Field(0.5, ge=0.0)
     progress_max_bumps: int = Field(6, ge=1)
+    # Coverage rescue (policies/rescue.py, exploration): when the observed area grew by less than
+    # `rescue_min_area_m2` over `rescue_window` steps (half the 300 steps that count as a stall in the
+    # evaluation), replans go to the observed map's frontiers until it has grown by `rescue_area_m2`.
+    # Predicted void can hide reachable floor from every objective on the fused map; this finds it.
+    # rescue_window = 0 turns it off.
+    rescue_window: int = Field(150, ge=0)
+    rescue_min_area_m2: float = Field(0.5, ge=0.0)
+    rescue_area_m2: float = Field(2.0, gt=0.0)
 
 
 class SlamConfig(_Section):

@@ -29,7 +29,7 @@ RANGE_BY_NAME = {"success": _UNIT, "spl": _UNIT, "soft_spl": _UNIT, "called_stop
                  "collisions": _NON_NEGATIVE, "steps": _NON_NEGATIVE, "plans": _NON_NEGATIVE,
                  "plan_failures": _NON_NEGATIVE, "reanchors": _NON_NEGATIVE,
                  "collisions_per_100_steps": _NON_NEGATIVE, "longest_stall_steps": _NON_NEGATIVE,
-                 "stalls_detected": _NON_NEGATIVE, "wedge_probes": _NON_NEGATIVE,
+                 "stalls_detected": _NON_NEGATIVE, "rescues": _NON_NEGATIVE, "wedge_probes": _NON_NEGATIVE,
                  "retraces": _NON_NEGATIVE, "lattice_threads": _NON_NEGATIVE,
                  "lattice_rethreads": _NON_NEGATIVE, "longer_searches": _NON_NEGATIVE,
                  "final_approaches": _NON_NEGATIVE}

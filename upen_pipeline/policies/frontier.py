@@ -94,6 +94,7 @@ class FrontierPolicy(Policy):
                 spec: GridSpec) -> Plan | None:
         """Nearest reachable frontier on the grid `spec` (a window of the map) that the arrays cover."""
         clusters = frontier_clusters(classes, self.config.min_cluster_cells)
+        clusters = self._worth_visiting(clusters, classes, spec)
         if not clusters:
             return None
         agent_rc = np.clip(spec.world_to_cell(pose[:2]), 0, np.array(classes.shape) - 1)
@@ -106,6 +107,11 @@ class FrontierPolicy(Policy):
             return None
         return Plan(stg=goal, path=np.array([pose[:2], goal]), candidates=[], scores=[], reason="frontier",
                     give_up=lambda: self.mark_unreachable(goal), source=self)
+
+    def _worth_visiting(self, clusters: list[np.ndarray], classes: np.ndarray,
+                        spec: GridSpec) -> list[np.ndarray]:
+        """The clusters the search chooses among: all of them (a subclass may prefer some)."""
+        return clusters
 
     def _choose(self, clusters, distance: np.ndarray, spec: GridSpec) -> np.ndarray | None:
         """The nearest frontier cell at least `min_distance` away (else the nearest one), not blacklisted."""

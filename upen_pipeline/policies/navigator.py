@@ -7,8 +7,9 @@ if it has just planned, else give up the goal, replan, and try the chain's escap
 controller cannot reach the new goal either. A progress monitor watches for the stalls the controller
 does not report (oscillating between goals, pushing against what the map misses): then the
 short-term goal is marked unreachable for the policy (never the final point goal) and the navigator
-replans at once. Every plan reads the maps with the controller's bumps blocking, like observed
-obstacles, whatever the prediction says.
+replans at once. When exploring stops revealing anything, the coverage rescue (`rescue.py`) hands
+the replans to the observed map's frontiers for a while. Every plan reads the maps with the
+controller's bumps blocking, like observed obstacles, whatever the prediction says.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ from upen_pipeline.policies.controller import Controller, ControllerConfig
 from upen_pipeline.policies.plan import Plan
 from upen_pipeline.policies.policy import Policy
 from upen_pipeline.policies.progress import UNREACHABLE_RADIUS_M, ProgressConfig, ProgressMonitor
+from upen_pipeline.policies.rescue import CoverageRescue, RescueConfig
+from upen_pipeline.policies.traversable import clearance_radius
 
 REACHED_M = 0.25  # a short-term goal this close is reached: plan the next one
 GIVE_UP_M = 0.3  # a goal its policy gives up on arrival (a frontier) is given up this close
@@ -52,12 +55,18 @@ class Navigator:
         self.controller = Controller(spec, ControllerConfig.for_robot(config.robot))
         self.stop_within = stop_within(config)
         self.monitor = ProgressMonitor(ProgressConfig.from_policy(p))
+        self.rescue = None  # exploration only: a point goal is found by going to it
+        if task == "explore" and p.rescue_window > 0:
+            radius = clearance_radius(config.robot.radius, config.mapping.resolution)
+            self.rescue = CoverageRescue(RescueConfig.from_policy(p), radius)
         self.reset()
 
     def reset(self, goal=None) -> None:
         self.policy.reset()
         self.controller.reset()
         self.monitor.reset()
+        if self.rescue is not None:
+            self.rescue.reset()
         self.goal = None if goal is None else np.asarray(goal, dtype=float)
         self.plan: Plan | None = None
         self.last_stg: np.ndarray | None = None  # the short-term goal of the last plan there was
@@ -69,8 +78,12 @@ class Navigator:
 
     def act(self, mapper: Mapper, pose: np.ndarray, timer) -> Action:
         t = time.perf_counter()
+        rescue_starts = self.rescue is not None and self.rescue.update(mapper.observed.observed_m2)
         if self._stalled(mapper, pose):
             self._recover(mapper, pose)
+            t = timer.add("planning", t)
+        elif rescue_starts and not self.controller.retracing:
+            self._replan(mapper, pose)
             t = timer.add("planning", t)
         elif not self.controller.retracing:  # a stall's plan waits until the robot is back out
             if (self.plan is not None and self.plan.give_up is not None
@@ -98,14 +111,17 @@ class Navigator:
             self._give_up(self.last_stg)
 
     def _give_up(self, stg) -> None:
-        """Tell the policy a short-term goal is unreachable in practice, unless it is the final goal
+        """Tell the policies a short-term goal is unreachable in practice, unless it is the final goal
         (which is never dropped)."""
         if self.goal is None or np.hypot(*(stg - self.goal)) >= UNREACHABLE_RADIUS_M:
             self.policy.mark_unreachable(stg)
+            if self.rescue is not None:
+                self.rescue.policy.mark_unreachable(stg)
 
     def stats(self) -> dict:
         """What decided this episode's plans: replans per mode, and the policies' own counters."""
         return {"plan_modes": dict(sorted(self.plan_modes.items())), "stalls_detected": self.monitor.stalls,
+                "rescues": self.rescue.rescues if self.rescue is not None else 0,
                 "wedge_probes": self.controller.probes, "retraces": self.controller.retraces,
                 "lattice_threads": self.controller.threads, "lattice_rethreads": self.controller.rethreads,
                 "final_approaches": self.controller.approaches,
@@ -140,7 +156,15 @@ class Navigator:
     def _replan(self, mapper: Mapper, pose, trigger: str = "") -> None:
         """Plan now; `trigger` (e.g. "progress") prefixes the mode recorded when not the usual schedule."""
         self.plans_made += 1
-        self.plan = self.plan_with(self.policy, mapper, pose)
+        self.plan = None
+        if self.rescue is not None and self.rescue.active:
+            self.plan = self.plan_with(self.rescue.policy, mapper, pose)
+            if self.plan is None:
+                self.rescue.stop()
+            else:
+                trigger = f"rescue{', ' + trigger if trigger else ''}"
+        if self.plan is None:
+            self.plan = self.plan_with(self.policy, mapper, pose)
         self.since_plan = 0
         if self.plan is not None:
             self.last_stg = self.plan.stg

@@ -1,0 +1,98 @@
+"""Coverage rescue: when exploring stops revealing anything, go to the observed map's frontiers.
+
+The predicted maps can hide floor: members that agree a wing is outside the building give it no
+variance and no frontier, and it blocks planning, so neither UPEN nor FBE on the fused map is drawn
+there, while the robot keeps moving (no progress stall). The rescue watches the observed area alone:
+when it grew by less than `min_area_m2` over `window` steps, every replan goes to the nearest frontier
+of the observed map (which no prediction can hide) that opens onto a large unknown region, until the
+observed area has grown by `area_m2`; then the method's own policy decides again. Plans it makes are
+recorded as `rescue: frontier`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from upen_pipeline.geometry import GridSpec
+from upen_pipeline.map_classes import UNKNOWN
+from upen_pipeline.policies.frontier import FrontierPolicy
+from upen_pipeline.policies.progress import ProgressConfig, ProgressMonitor
+
+CROSS = ((1, 0), (-1, 0), (0, 1), (0, -1))
+MIN_OPENING_M2 = 4.0  # unknown beyond a frontier at least this large: a room or a corridor, not a pocket
+
+
+class OpeningFrontiers(FrontierPolicy):
+    """Frontiers of the observed map that open onto an unknown region of at least `MIN_OPENING_M2`
+    (all of them when none does). A stalled explorer is surrounded by frontiers it cannot resolve:
+    unknown pockets behind and under furniture, enclosed by observed floor, which the nearest-first
+    search would visit one after another; a doorway opens onto the unknown rest of the building."""
+
+    def _worth_visiting(self, clusters: list[np.ndarray], classes: np.ndarray,
+                        spec: GridSpec) -> list[np.ndarray]:
+        if not clusters:
+            return clusters
+        labels, _ = ndimage.label(classes == UNKNOWN)  # 4-connected: a pocket leaks through no corner
+        sizes = np.bincount(labels.ravel())
+        sizes[0] = 0
+        shape = np.array(classes.shape) - 1
+        opens = []
+        for cells in clusters:
+            beside = np.concatenate([np.clip(cells + step, 0, shape) for step in CROSS])
+            opens.append(sizes[np.unique(labels[beside[:, 0], beside[:, 1]])].sum() * spec.cell_area)
+        wide = [c for c, area in zip(clusters, opens, strict=True) if area >= MIN_OPENING_M2]
+        return wide or clusters
+
+
+@dataclass(frozen=True)
+class RescueConfig:
+    window: int  # steps; 0: never rescue
+    min_area_m2: float  # observed-area growth over `window` below which the rescue starts
+    area_m2: float  # growth since the start that ends it
+
+    @classmethod
+    def from_policy(cls, policy) -> RescueConfig:
+        """The rescue `PolicyConfig` `policy` configures (its `rescue_*` fields)."""
+        return cls(policy.rescue_window, policy.rescue_min_area_m2, policy.rescue_area_m2)
+
+
+class CoverageRescue:
+    """Call `update` once per step; `active` says whether replans belong to `policy` now."""
+
+    def __init__(self, config: RescueConfig, robot_radius: float):
+        self.config = config
+        # A progress monitor that counts new map only: moving about a known place is no progress here.
+        self.monitor = ProgressMonitor(ProgressConfig(config.window, np.inf, config.min_area_m2,
+                                                      max_bumps=config.window + 1))
+        self.policy = OpeningFrontiers(robot_radius)  # on the observed map
+        self.reset()
+
+    def reset(self) -> None:
+        self.monitor.reset()
+        self.policy.reset()
+        self.until_m2: float | None = None  # the observed area that ends the current rescue
+        self.rescues = 0
+
+    @property
+    def active(self) -> bool:
+        return self.until_m2 is not None
+
+    def update(self, covered_m2: float) -> bool:
+        """Record this step's observed area (m^2); True when a rescue starts at this step."""
+        if self.active and covered_m2 >= self.until_m2:
+            self.until_m2 = None
+        if not self.monitor.update(np.zeros(2), covered_m2, False):
+            return False
+        if self.active:  # a whole window of rescue revealed nothing either: hand back
+            self.until_m2 = None
+            return False
+        self.until_m2 = covered_m2 + self.config.area_m2
+        self.rescues += 1
+        return True
+
+    def stop(self) -> None:
+        """No frontier is left to rescue with: the method's policy decides again."""
+        self.until_m2 = None
