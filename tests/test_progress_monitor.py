@@ -311,16 +311,20 @@ def test_the_rescue_starts_after_a_window_without_new_map_and_ends_once_the_map_
     for area in (5.5, 6.5, 6.9):
         rescue.update(area)
         assert rescue.active
+    assert rescue.revealed_m2 == pytest.approx(1.9)  # while it runs, what it has found so far
     rescue.update(7.0)  # 2 m^2 more than when it started
-    assert not rescue.active
+    assert not rescue.active and rescue.revealed_m2 == pytest.approx(2.0)
+    rescue.update(9.0)  # what the method's own policy finds is not the rescue's
+    assert rescue.revealed_m2 == pytest.approx(2.0)
     rescue.reset()
-    assert not rescue.active and rescue.rescues == 0
+    assert not rescue.active and rescue.rescues == 0 and rescue.revealed_m2 == 0.0
 
 
 def test_a_rescue_that_reveals_nothing_for_a_window_hands_back():
     rescue = CoverageRescue(RescueConfig(window=10, min_area_m2=0.5, area_m2=2.0), 0.18)
     starts = [t + 1 for t in range(25) if rescue.update(5.0)]
     assert starts == [11] and not rescue.active  # the second silent window ended it
+    assert rescue.revealed_m2 == 0.0
     assert not any(CoverageRescue(RescueConfig(0, 0.5, 2.0), 0.18).update(5.0) for _ in range(50))
 
 
@@ -348,6 +352,7 @@ def test_the_rescue_goes_to_the_observed_frontier_that_the_prediction_hides(two_
     navigator.since_plan = navigator.replan_every
     navigator.act(mapper, pose, timer)
     assert not navigator.rescue.active and navigator.stats()["plan_modes"].get("frontier", 0) >= 2
+    assert navigator.stats()["rescue_revealed_m2"] == pytest.approx(9.0 - 4.0, abs=0.3)  # 3 m square, was 2 m
 
 
 def test_the_rescue_prefers_a_frontier_onto_the_unknown_rest_over_a_pocket_behind_furniture():

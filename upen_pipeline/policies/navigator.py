@@ -122,6 +122,7 @@ class Navigator:
         """What decided this episode's plans: replans per mode, and the policies' own counters."""
         return {"plan_modes": dict(sorted(self.plan_modes.items())), "stalls_detected": self.monitor.stalls,
                 "rescues": self.rescue.rescues if self.rescue is not None else 0,
+                "rescue_revealed_m2": self.rescue.revealed_m2 if self.rescue is not None else 0.0,
                 "wedge_probes": self.controller.probes, "retraces": self.controller.retraces,
                 "lattice_threads": self.controller.threads, "lattice_rethreads": self.controller.rethreads,
                 "final_approaches": self.controller.approaches,

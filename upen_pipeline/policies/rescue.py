@@ -75,6 +75,14 @@ class CoverageRescue:
         self.policy.reset()
         self.until_m2: float | None = None  # the observed area that ends the current rescue
         self.rescues = 0
+        self._started_m2 = self._last_m2 = 0.0
+        self._revealed_m2 = 0.0  # new map seen during the rescues that have ended
+
+    @property
+    def revealed_m2(self) -> float:
+        """The observed area the rescues of this episode added (is the rescue finding anything?)."""
+        running = self._last_m2 - self._started_m2 if self.active else 0.0
+        return self._revealed_m2 + max(running, 0.0)
 
     @property
     def active(self) -> bool:
@@ -82,17 +90,21 @@ class CoverageRescue:
 
     def update(self, covered_m2: float) -> bool:
         """Record this step's observed area (m^2); True when a rescue starts at this step."""
+        self._last_m2 = float(covered_m2)
         if self.active and covered_m2 >= self.until_m2:
-            self.until_m2 = None
+            self.stop()
         if not self.monitor.update(np.zeros(2), covered_m2, False):
             return False
         if self.active:  # a whole window of rescue revealed nothing either: hand back
-            self.until_m2 = None
+            self.stop()
             return False
         self.until_m2 = covered_m2 + self.config.area_m2
+        self._started_m2 = float(covered_m2)
         self.rescues += 1
         return True
 
     def stop(self) -> None:
-        """No frontier is left to rescue with: the method's policy decides again."""
+        """End the rescue (also when no frontier is left to rescue with): the method's policy decides."""
+        if self.active:
+            self._revealed_m2 += max(self._last_m2 - self._started_m2, 0.0)
         self.until_m2 = None
