@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
+from dataclasses import replace
 
 import numpy as np
 
@@ -55,18 +56,17 @@ class Navigator:
         self.controller = Controller(spec, ControllerConfig.for_robot(config.robot))
         self.stop_within = stop_within(config)
         self.monitor = ProgressMonitor(ProgressConfig.from_policy(p))
-        self.rescue = None  # exploration only: a point goal is found by going to it
-        if task == "explore" and p.rescue_window > 0:
-            radius = clearance_radius(config.robot.radius, config.mapping.resolution)
-            self.rescue = CoverageRescue(RescueConfig.from_policy(p), radius)
+        rescue = RescueConfig.from_policy(p)
+        if task != "explore":  # a point goal is found by going to it: never rescue
+            rescue = replace(rescue, window=0)
+        self.rescue = CoverageRescue(rescue, clearance_radius(config.robot.radius, config.mapping.resolution))
         self.reset()
 
     def reset(self, goal=None) -> None:
         self.policy.reset()
         self.controller.reset()
         self.monitor.reset()
-        if self.rescue is not None:
-            self.rescue.reset()
+        self.rescue.reset()
         self.goal = None if goal is None else np.asarray(goal, dtype=float)
         self.plan: Plan | None = None
         self.last_stg: np.ndarray | None = None  # the short-term goal of the last plan there was
@@ -78,7 +78,7 @@ class Navigator:
 
     def act(self, mapper: Mapper, pose: np.ndarray, timer) -> Action:
         t = time.perf_counter()
-        rescue_starts = self.rescue is not None and self.rescue.update(mapper.observed.observed_m2)
+        rescue_starts = self.rescue.update(mapper.observed.observed_m2)
         if self._stalled(mapper, pose):
             self._recover(mapper, pose)
             t = timer.add("planning", t)
@@ -115,14 +115,12 @@ class Navigator:
         (which is never dropped)."""
         if self.goal is None or np.hypot(*(stg - self.goal)) >= UNREACHABLE_RADIUS_M:
             self.policy.mark_unreachable(stg)
-            if self.rescue is not None:
-                self.rescue.policy.mark_unreachable(stg)
+            self.rescue.policy.mark_unreachable(stg)
 
     def stats(self) -> dict:
         """What decided this episode's plans: replans per mode, and the policies' own counters."""
         return {"plan_modes": dict(sorted(self.plan_modes.items())), "stalls_detected": self.monitor.stalls,
-                "rescues": self.rescue.rescues if self.rescue is not None else 0,
-                "rescue_revealed_m2": self.rescue.revealed_m2 if self.rescue is not None else 0.0,
+                "rescues": self.rescue.rescues, "rescue_revealed_m2": self.rescue.revealed_m2,
                 "wedge_probes": self.controller.probes, "retraces": self.controller.retraces,
                 "lattice_threads": self.controller.threads, "lattice_rethreads": self.controller.rethreads,
                 "final_approaches": self.controller.approaches,
@@ -158,7 +156,7 @@ class Navigator:
         """Plan now; `trigger` (e.g. "progress") prefixes the mode recorded when not the usual schedule."""
         self.plans_made += 1
         self.plan = None
-        if self.rescue is not None and self.rescue.active:
+        if self.rescue.active:
             self.plan = self.plan_with(self.rescue.policy, mapper, pose)
             if self.plan is None:
                 self.rescue.stop()
