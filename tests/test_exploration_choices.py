@@ -133,3 +133,21 @@ def test_a_far_place_on_the_way_to_where_the_agent_got_stuck_is_not_chosen_again
     policy.mark_unreachable(first.stg)  # stuck on the way west
     again = policy.explore(space, variance, pose, seed=1, spec=spec)
     assert again.reason == "max mean uncertainty (far)" and again.path[-1][0] > 7.5
+
+
+def test_unknown_regions_tell_a_pocket_from_the_unseen_rest_of_a_building():
+    from upen_pipeline.geometry import GridSpec
+    from upen_pipeline.policies.unknown_regions import in_open_unknown, unknown_regions
+
+    spec = GridSpec((0.0, 0.0), RES, (100, 100))
+    classes = np.full((100, 100), FREE, np.uint8)
+    classes[10:20, 10:20] = UNKNOWN  # a pocket behind furniture: 0.25 m^2
+    classes[20:30, 20:30] = UNKNOWN  # another, touching the first at a corner only
+    classes[50:100, 40:100] = UNKNOWN  # the unseen rest of the building: 7.5 m^2
+    labels, area = unknown_regions(classes, spec)
+    assert labels[15, 15] != labels[25, 25]  # 4-connected: no leak through a corner
+    assert area[labels[15, 15]] == pytest.approx(0.25) and area[labels[70, 70]] == pytest.approx(7.5)
+    assert area[0] == 0.0
+    open_unknown = in_open_unknown(classes, spec)
+    assert open_unknown[50:, 40:].all() and open_unknown.sum() == 50 * 60  # nothing else, no known cell
+

@@ -14,15 +14,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from upen_pipeline.geometry import GridSpec
-from upen_pipeline.map_classes import UNKNOWN
 from upen_pipeline.policies.frontier import FrontierPolicy
 from upen_pipeline.policies.progress import ProgressConfig, ProgressMonitor
+from upen_pipeline.policies.unknown_regions import MIN_OPENING_M2, unknown_regions
 
 CROSS = ((1, 0), (-1, 0), (0, 1), (0, -1))
-MIN_OPENING_M2 = 4.0  # unknown beyond a frontier at least this large: a room or a corridor, not a pocket
 
 
 class OpeningFrontiers(FrontierPolicy):
@@ -35,15 +33,13 @@ class OpeningFrontiers(FrontierPolicy):
                         spec: GridSpec) -> list[np.ndarray]:
         if not clusters:
             return clusters
-        labels, _ = ndimage.label(classes == UNKNOWN)  # 4-connected: a pocket leaks through no corner
-        sizes = np.bincount(labels.ravel())
-        sizes[0] = 0
+        labels, area = unknown_regions(classes, spec)
         shape = np.array(classes.shape) - 1
         opens = []
         for cells in clusters:
             beside = np.concatenate([np.clip(cells + step, 0, shape) for step in CROSS])
-            opens.append(sizes[np.unique(labels[beside[:, 0], beside[:, 1]])].sum() * spec.cell_area)
-        wide = [c for c, area in zip(clusters, opens, strict=True) if area >= MIN_OPENING_M2]
+            opens.append(area[np.unique(labels[beside[:, 0], beside[:, 1]])].sum())
+        wide = [c for c, opening in zip(clusters, opens, strict=True) if opening >= MIN_OPENING_M2]
         return wide or clusters
 
 

@@ -1,0 +1,31 @@
+"""Unknown regions of the observed map and their areas: the unseen rest of a building (a room, a
+corridor, the outside) against a pocket behind or under furniture, enclosed by observed floor.
+
+Looking into a pocket from where the robot can stand shows nothing new, so the coverage rescue
+prefers frontiers that open onto a region of at least `MIN_OPENING_M2`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from upen_pipeline.geometry import GridSpec
+from upen_pipeline.map_classes import UNKNOWN
+
+MIN_OPENING_M2 = 4.0  # unknown at least this large: a room or a corridor, not a pocket
+
+
+def unknown_regions(classes: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, np.ndarray]:
+    """(labels, area_m2): the 4-connected unknown regions of the labels `classes` (a pocket leaks
+    through no corner), and each label's area (label 0, every known cell, has area 0)."""
+    labels, _ = ndimage.label(classes == UNKNOWN)
+    area = np.bincount(labels.ravel()) * spec.cell_area
+    area[0] = 0.0
+    return labels, area
+
+
+def in_open_unknown(classes: np.ndarray, spec: GridSpec, min_m2: float = MIN_OPENING_M2) -> np.ndarray:
+    """(h, w) bool: unknown cells of a region of at least `min_m2`."""
+    labels, area = unknown_regions(classes, spec)
+    return (area >= min_m2)[labels]
