@@ -22,6 +22,7 @@ from .paths import (
 )
 from .registry import PLANNERS, PlannerFactory, make_planner, planner_info, planner_names, register
 from .space import GridPlanningSpace
+from .time_cuts import time_cuts
 from .traits import candidate_source, check_planner, deterministic, grows_tree, objective_support
 
 __all__ = [
@@ -57,4 +58,5 @@ __all__ = [
     "share_of_deadline",
     "solve_time",
     "supercover_cells",
+    "time_cuts",
 ]

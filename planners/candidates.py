@@ -3,7 +3,8 @@ to goals spread on a ring around the start (for planners that grow no single tre
 
 Determinism: OMPL's global RNG is seeded from `seed` at the start of every call and solves are
 bounded by iterations, so the same seed on the same space gives identical paths (unless the
-time cap cuts a solve short, or the planner is PRM / PRMstar, which only accept a time limit).
+time cap cuts a solve short, or the planner is PRM / PRMstar, which only accept a time limit);
+`time_cuts.py` counts the solves time decided.
 
 Budget: every function takes an optional `deadline` (a `time.perf_counter()` value) shared by all
 its solves: no solve starts after it, and each gets at most its share of the time left (what is
@@ -27,7 +28,8 @@ from scipy.spatial.distance import directed_hausdorff
 from .paths import path_length, point_at_distance, resample
 from .registry import make_planner, planner_info, seed_ompl
 from .space import GridPlanningSpace
-from .traits import python_objective_settings, termination_condition, use_objective
+from .time_cuts import count_time_cuts, solve_bounded
+from .traits import python_objective_settings, use_objective
 
 ObjectiveFactory = Callable[[ob.SpaceInformation], ob.OptimizationObjective]
 PlannerParams = Mapping[str, object]
@@ -131,8 +133,9 @@ def paths_to_goal(
     out: list[Candidate] = []
     for i in range(k):
         limit = solve_time(time_limit, deadline, k - i)
-        if limit <= 0:
-            break  # the planning call's budget is spent: what was found so far is the answer
+        if limit <= 0:  # the planning call's budget is spent: what was found so far is the answer
+            count_time_cuts(k - i)
+            break
         found = setup.run(space, start, goal, limit)
         if found is not None:
             out.append(found)
@@ -170,7 +173,7 @@ class _Solve:
                               params=self.params, **self.settings)
         solver.setProblemDefinition(pdef)
         solver.setup()
-        solver.solve(termination_condition(self.planner, self.max_iterations, limit))
+        solve_bounded(solver, self.planner, self.max_iterations, limit)
         exact = pdef.hasExactSolution()
         if not (exact or (self.allow_approximate and pdef.hasApproximateSolution())):
             return None
@@ -285,7 +288,10 @@ def exploration_branches(
     start = _snap(space, start_xy, "start_xy", snap_radius)
     with_objective = objective_factory is not None and use_objective(planner)
     limit = solve_time(time_limit, deadline)
-    if start is None or limit <= 0:
+    if start is None:
+        return []
+    if limit <= 0:
+        count_time_cuts()
         return []
 
     low = (max(space.low[0], start[0] - max_length), max(space.low[1], start[1] - max_length))
@@ -303,7 +309,7 @@ def exploration_branches(
                         **settings)
     tree.setProblemDefinition(pdef)
     tree.setup()
-    tree.solve(termination_condition(planner, iterations, limit))
+    solve_bounded(tree, planner, iterations, limit)
     if pdef.hasExactSolution():  # bidirectional / batch planners "reach" the goal state regardless
         raise ValueError(
             f"planner {planner} does not grow a single tree from the start (it ignores the never-satisfied "
@@ -397,6 +403,7 @@ def ring_goal_branches(
     goals = _ring_goals(space, start, k, max_length, inner, np.random.default_rng(seed))
     for i, goal in enumerate(goals):
         if deadline is not None and time.perf_counter() >= deadline:
+            count_time_cuts(len(goals) - i)
             break
         found = paths_to_goal(space, start, goal, k=1, planner=planner, seed=seed + i,
                               max_iterations=max_iterations, time_limit=time_limit, params=params,

@@ -50,8 +50,8 @@ def test_a_deadline_that_is_no_time_is_one_error_line(open_space, deadline):
 
 def test_a_passed_deadline_starts_no_solve(open_space, monkeypatch):
     started = []
-    real = candidates.termination_condition
-    monkeypatch.setattr(candidates, "termination_condition", lambda *a: started.append(a) or real(*a))
+    real = candidates.solve_bounded
+    monkeypatch.setattr(candidates, "solve_bounded", lambda *a: started.append(a) or real(*a))
     past = time.perf_counter() - 1.0
     assert paths_to_goal(open_space, (1.0, 3.0), (5.0, 3.0), k=3, deadline=past) == []
     assert exploration_branches(open_space, (1.0, 3.0), k=3, deadline=past) == []

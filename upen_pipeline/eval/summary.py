@@ -110,6 +110,10 @@ def decisions(results: list[dict]) -> dict:
     flags = [r["planner_deterministic"] for r in results if "planner_deterministic" in r]
     if flags:
         out["planner_deterministic"] = all(flags)
+    cuts = [r["time_cut_solves"] for r in results if "time_cut_solves" in r]
+    if cuts:  # solves that time, not the iteration bound, ended: those episodes may not reproduce
+        out["time_cut_solves"] = sum(cuts)
+        out["episodes_with_time_cuts"] = sum(c > 0 for c in cuts)
     return out
 
 
@@ -138,7 +142,21 @@ def format_summary(summary: dict) -> str:
     label = f"{summary['method']} ({summary['planner']}, {summary['slam_mode']})"
     row = f"| {label} | {ok}/{summary['episodes']} | "
     row += " | ".join(fmt(m[c]) for c in columns) + " |"
-    return f"{head}\n{rule}\n{row}"
+    return f"{head}\n{rule}\n{row}" + reproducibility_note(summary)
+
+
+def reproducibility_note(summary: dict) -> str:
+    """Lines under the table when the run may not reproduce exactly ("" otherwise): a planner that
+    stops on time alone (PRM), or solves that time, not the iteration bound, ended."""
+    notes = []
+    if summary.get("planner_deterministic") is False:
+        notes.append(f"note: {summary['planner']} stops on time alone: its paths vary from run to run")
+    cut, episodes = summary.get("time_cut_solves", 0), summary.get("episodes_with_time_cuts", 0)
+    if cut:
+        notes.append(f"note: time ended {cut} planner solves in {episodes} of {summary['episodes']} episodes "
+                     "(planner.time_limit / planner.replan_budget on this machine's speed and load): "
+                     "those episodes may not reproduce exactly")
+    return "".join(f"\n{n}" for n in notes)
 
 
 

@@ -20,6 +20,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from planners import time_cuts
 from upen_pipeline.actions import Action
 from upen_pipeline.config import Config
 from upen_pipeline.mapping.mapper import Mapper
@@ -75,6 +76,7 @@ class Navigator:
         self.since_plan, self.plans_made, self.plan_failures = 0, 0, 0
         self.plan_ms: list[float] = []  # every planning call, the ones stuck control triggers included
         self.plan_modes: Counter = Counter()  # which mode (plan reason) decided each replan
+        self.time_cuts_before = time_cuts()  # solves time decided before this episode (this process)
 
     def act(self, mapper: Mapper, pose: np.ndarray, timer) -> Action:
         t = time.perf_counter()
@@ -124,6 +126,7 @@ class Navigator:
                 "wedge_probes": self.controller.probes, "retraces": self.controller.retraces,
                 "lattice_threads": self.controller.threads, "lattice_rethreads": self.controller.rethreads,
                 "final_approaches": self.controller.approaches,
+                "time_cut_solves": time_cuts() - self.time_cuts_before,  # > 0: not exactly reproducible
                 **self.policy.stats()}
 
     @staticmethod
