@@ -1,10 +1,11 @@
 """The agent's maps, built one way for everyone: live episodes, training data and the benchmark.
 
 Each depth frame is ground-projected straight into map cells (no resampling of a rotated egocentric
-grid) and fused into the observed map; cells the observations call occupied are kept as the blocked
-mask the controller and the planners honour. With an ensemble, each prediction of the egocentric crop
-is fused into the members' maps. With a pose estimate that revises its past (`record=True`), every
-frame and keyframe prediction is kept so the maps can be rebuilt at corrected poses.
+grid) and fused into the observed map; cells the observations call occupied, and those where rays
+found no floor, are kept as the blocked mask the controller and the planners honour. With an
+ensemble, each prediction of the egocentric crop is fused into the members' maps. With a pose
+estimate that revises its past (`record=True`), every frame and keyframe prediction is kept so the
+maps can be rebuilt at corrected poses.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from upen_pipeline.map_classes import OCCUPIED
 from upen_pipeline.mapping.anchoring import MapAnchors
 from upen_pipeline.mapping.fusion import EnsembleMaps, ObservedMap
 from upen_pipeline.mapping.member_average import AveragedEnsembleMaps
+from upen_pipeline.mapping.no_floor import FloorGaps
 from upen_pipeline.mapping.projection import DepthProjector
 from upen_pipeline.mapping.view import MapView, Window
 
@@ -56,6 +58,7 @@ class Mapper:
                 self.spec, self.config.predictor, members=self.ensemble.members, observed=self.observed
             )
         self.occupied = np.zeros(self.spec.shape, dtype=bool)
+        self.floor_gaps = FloorGaps(self.spec, self.config.sensor, self.config.mapping)
 
     # -- writing -------------------------------------------------------------------------------
     def integrate(self, step: int, depth: np.ndarray, pose) -> None:
@@ -69,6 +72,9 @@ class Mapper:
         if seen.observed.any():
             rows, cols = self.observed.fuse_window(seen.rows, seen.cols, seen.probs, seen.observed)
             self.occupied[rows, cols] = self.observed.classes((rows, cols)) == OCCUPIED
+        gaps = self.floor_gaps.add(depth, pose)
+        if gaps is not None:  # no floor: as blocked as an obstacle (observed cells keep their class)
+            self.occupied[gaps] |= self.floorless(gaps)
 
     def predict(self, step: int, pose, keyframe: bool = False) -> np.ndarray:
         """Run the ensemble on the egocentric crop at `pose` and fuse its (N, 3, h, w) prediction."""
@@ -98,6 +104,10 @@ class Mapper:
         self.anchors.replay(trajectory, self._fuse_frame, fuse_prediction)
 
     # -- reading -------------------------------------------------------------------------------
+    def floorless(self, window: Window) -> np.ndarray:
+        """(h, w) bool: unobserved cells where rays found no floor (`no_floor.py`)."""
+        return self.floor_gaps.floorless(window, self.observed.observed[window])
+
     def belief_classes(self) -> np.ndarray:
         """(H, W) labels of the agent's map: the ensemble mean where it predicts, else the observations."""
         observed = self.observed.classes()

@@ -79,6 +79,12 @@ class MapView:
         return self.beliefs[:, label].var(axis=0, ddof=1)
 
     @cached_property
+    def floorless(self) -> np.ndarray:
+        """(h, w) bool: unobserved cells where the depth's rays found no floor (the outside seen through
+        a gap in a wall): blocked in `occupied`, and nothing to explore there."""
+        return self.mapper.floorless(self.window)
+
+    @cached_property
     def void(self) -> np.ndarray:
         """(h, w) bool: predicted, unobserved cells whose likeliest class is "outside the building"."""
         if not self.predicts:
@@ -101,7 +107,8 @@ class MapView:
         return np.where(hard, np.float32(1.0), occupancy), None if unknown is None else unknown & ~hard
 
     def informative_variance(self, of: str = "occupied") -> np.ndarray:
-        """The variance where exploring can inform: none outside the building (predicted void).
+        """The variance where exploring can inform: none outside the building (predicted void, or
+        where rays found no floor).
 
         `of` "occupied": across members of P(occupied) (the paper's uncertainty map); "free": of
         P(free), the uncertainty whether a cell can be driven through. With a void class the two differ
@@ -109,7 +116,7 @@ class MapView:
         along the whole outline of the building, which no exploration can resolve, but agree that the
         cells are not free."""
         variance = self.variance if of == "occupied" else self._member_variance(FREE)
-        return np.where(self.void, np.float32(0.0), variance)
+        return np.where(self.void | self.floorless, np.float32(0.0), variance)
 
     def observed_probabilities(self) -> np.ndarray:
         """(3, h, w) the observations alone."""

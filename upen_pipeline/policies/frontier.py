@@ -83,12 +83,14 @@ class FrontierPolicy(Policy):
         fills the unseen rest of a room leaves no frontier on the fused map, yet seeing it is coverage."""
         if self.on_belief and view.predicts:
             # Predicted void (outside the building) is no frontier: nothing there to explore.
-            classes = np.where(view.void, np.uint8(OCCUPIED), view.belief_classes())
+            classes = np.where(view.void | view.floorless, np.uint8(OCCUPIED), view.belief_classes())
             plan = self.nearest(classes, view.occupied, pose, view.spec)
             if plan is not None:
                 return plan
         known = view.around_observed(pose)
-        return self.nearest(known.observed_classes(), known.occupied, pose, known.spec)
+        # Nor is the outside seen through a gap in a wall: rays found no floor there.
+        classes = np.where(known.floorless, np.uint8(OCCUPIED), known.observed_classes())
+        return self.nearest(classes, known.occupied, pose, known.spec)
 
     def nearest(self, classes: np.ndarray, occupied: np.ndarray, pose: np.ndarray,
                 spec: GridSpec) -> Plan | None:
