@@ -67,6 +67,7 @@ def test_the_outside_seen_through_a_gap_blocks_and_is_no_frontier():
     spec = mapper.spec
     floorless = mapper.floorless(full)
     assert floorless[cell(spec, 2.5, 0.0)] and not floorless[cell(spec, 1.75, 0.0)]
+    assert mapper.floorless_m2 == floorless.sum() * spec.cell_area > 1.0
     assert mapper.occupied[cell(spec, 2.5, 0.0)] and not mapper.occupied[cell(spec, 1.75, 0.0)]
     view = mapper.view(full)
     assert view.floorless[cell(spec, 2.5, 0.0)] and view.occupied[cell(spec, 2.5, 0.0)]

@@ -176,6 +176,7 @@ def _episode_result(config: Config, task: str, episode: Episode, agent: Agent, t
         "final_heading_error_deg": metrics.heading_error_deg(estimated[-1, 2], true[-1, 2]),
         "plans": agent.plans_made,
         "plan_failures": agent.plan_failures,
+        "floorless_m2": agent.mapper.floorless_m2,  # where rays found no floor: gaps onto the outside
         **agent.navigator.stats(),  # which mode decided each replan; the policies' own counters
         "snapshots": {str(k): v for k, v in sorted(record.snapshots.items())},
         "curve": record.curve,

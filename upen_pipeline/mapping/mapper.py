@@ -108,6 +108,12 @@ class Mapper:
         """(h, w) bool: unobserved cells where rays found no floor (`no_floor.py`)."""
         return self.floor_gaps.floorless(window, self.observed.observed[window])
 
+    @property
+    def floorless_m2(self) -> float:
+        """Area (m^2) of the map where rays found no floor (the outside seen through gaps in walls)."""
+        everywhere = (slice(0, self.spec.shape[0]), slice(0, self.spec.shape[1]))
+        return float(self.floorless(everywhere).sum() * self.spec.cell_area)
+
     def belief_classes(self) -> np.ndarray:
         """(H, W) labels of the agent's map: the ensemble mean where it predicts, else the observations."""
         observed = self.observed.classes()
