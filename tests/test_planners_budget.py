@@ -17,6 +17,7 @@ from planners.candidates import (
 )
 from planners.space import GridPlanningSpace
 from upen_pipeline.agent import Agent
+from upen_pipeline.camera import intrinsics
 from upen_pipeline.config import Config, load_config
 from upen_pipeline.policies.upen import UpenParams
 
@@ -108,14 +109,18 @@ def test_replan_budget_is_a_finite_setting_the_policies_read():
 
 @pytest.mark.parametrize("budget, failures", [("1.5", False), ("1e-9", True)])
 def test_a_replan_whose_planner_finds_nothing_is_a_plan_failure(budget, failures):
-    # Nothing observed (no depth return): the direct planner's map is free; without time it finds nothing
-    # and the chain falls back to heading straight at the goal, which the navigator counts as a failure.
+    # An open floor ahead: the direct planner's map is free; without time it finds nothing and the
+    # chain falls back to heading straight at the goal, which the navigator counts as a failure.
     cfg = load_config("pointnav", ["policy.method=direct", "mapping.global_shape=[320,320]",
                                    f"planner.replan_budget={budget}"])
     agent = Agent(cfg, "pointnav")
     agent.reset()
-    agent.act({"depth": np.zeros((256, 256, 1), np.float32), "pointgoal": np.array([3.0, 1.0])},
-              gt_pose=np.zeros(3))
+    s = cfg.sensor
+    down = (np.arange(s.height) + 0.5 - s.height / 2) / intrinsics(s.width, s.height, s.hfov_deg)[1, 1]
+    with np.errstate(divide="ignore"):  # z-depth of a flat floor; no return at and above the horizon
+        rows = np.where(down > 0, s.camera_height / down, 0.0)
+    floor = np.repeat(rows[:, None, None], s.width, axis=1).astype(np.float32)
+    agent.act({"depth": floor, "pointgoal": np.array([3.0, 1.0])}, gt_pose=np.zeros(3))
     assert agent.plans_made == 1
     assert agent.plan_failures == int(failures)
     assert (agent.plan.reason == "shortest on observed map") != failures
