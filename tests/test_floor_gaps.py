@@ -7,8 +7,8 @@ from upen_pipeline.camera import intrinsics
 from upen_pipeline.config import load_config
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.map_classes import OCCUPIED
+from upen_pipeline.mapping.floor_gaps import FloorGaps
 from upen_pipeline.mapping.mapper import Mapper
-from upen_pipeline.mapping.no_floor import FloorGaps
 from upen_pipeline.policies.frontier import frontier_clusters
 
 CONFIG = load_config("explore", ["mapping.global_shape=[200,200]"])

@@ -16,9 +16,9 @@ from upen_pipeline.config import Config
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.map_classes import OCCUPIED
 from upen_pipeline.mapping.anchoring import MapAnchors
+from upen_pipeline.mapping.floor_gaps import FloorGaps
 from upen_pipeline.mapping.fusion import EnsembleMaps, ObservedMap
 from upen_pipeline.mapping.member_average import AveragedEnsembleMaps
-from upen_pipeline.mapping.no_floor import FloorGaps
 from upen_pipeline.mapping.projection import DepthProjector
 from upen_pipeline.mapping.view import MapView, Window
 
@@ -105,7 +105,7 @@ class Mapper:
 
     # -- reading -------------------------------------------------------------------------------
     def floorless(self, window: Window) -> np.ndarray:
-        """(h, w) bool: unobserved cells where rays found no floor (`no_floor.py`)."""
+        """(h, w) bool: unobserved cells where rays found no floor (`floor_gaps.py`)."""
         return self.floor_gaps.floorless(window, self.observed.observed[window])
 
     @property
