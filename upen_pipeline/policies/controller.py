@@ -98,6 +98,8 @@ class Controller:
         self._explained_bump: np.ndarray | None = None  # where a bump the map explains would be marked
         self._course: np.ndarray | None = None  # where a searched move sequence should have the robot now
         self._thread_goal = 0.0  # the field value (m) the sequence under way must reach
+        self.usual_margin = clearance_radius(self.config.robot_radius, spec.resolution)
+        self.margin_m = self.usual_margin  # what obstacles are inflated by for the target being driven to
 
     def reset(self) -> None:
         self.bump_marks.clear()
@@ -208,12 +210,15 @@ class Controller:
         return self.bump_marks.mask(self.steps)
 
     def act(self, occupied: np.ndarray, pose: np.ndarray, target_xy: np.ndarray,
-            bounds: tuple[slice, slice] | None = None) -> ControlOutput:
+            bounds: tuple[slice, slice] | None = None, margin_m: float | None = None) -> ControlOutput:
         """One action towards `target_xy`; `occupied` (H, W) bool is the current obstacle map.
 
         `bounds`: the widest window worth searching (default the whole map); beyond the part of the map
-        the agent knows everything is free, so a box around that part finds every way round there is."""
+        the agent knows everything is free, so a box around that part finds every way round there is.
+        `margin_m`: the inflation radius the target's plan was made with (None: the usual one); the
+        field, the wedge test and the lattice search all keep it."""
         cfg = self.config
+        self.margin_m = self.usual_margin if margin_m is None else float(margin_m)
         if self._course is not None:
             action = self._follow_thread(occupied, pose)
             if action is not None:
@@ -236,7 +241,7 @@ class Controller:
             self._settle_bump()
             waypoint = self.waypoint(occupied, pose, target_xy, bounds)
         if waypoint is None:
-            action = self.unwedge(occupied, pose)
+            action = self.unwedge(occupied, pose, self.margin_m)
             if action is not None:
                 return ControlOutput(action, reached=False, reachable=True)
             return ControlOutput(Action.STOP, reached=False, reachable=False)
@@ -253,9 +258,11 @@ class Controller:
         self.last_action = action
         return ControlOutput(action, reached=reached, reachable=reachable)
 
-    def unwedge(self, occupied: np.ndarray, pose) -> Action | None:
+    def unwedge(self, occupied: np.ndarray, pose, margin_m: float | None = None) -> Action | None:
         """The next action feeling for a way out when the robot is wedged (or one under way); else None.
-        Also for a robot without a goal: wedged, no planner finds a valid place to start from."""
+        Also for a robot without a goal: wedged, no planner finds a valid place to start from.
+        `margin_m`: as for `act`."""
+        self.margin_m = self.usual_margin if margin_m is None else float(margin_m)
         if not self._escape:
             if not self.wedged(occupied, pose):
                 return None
@@ -273,8 +280,7 @@ class Controller:
         res = self.spec.resolution
         rows, cols, a = self._window(pose, 2 * WEDGED_M)
         blocked = occupied[rows, cols] | self.bump_marks.mask(self.steps, rows, cols)
-        radius = clearance_radius(self.config.robot_radius, res) / res
-        free = free_space(blocked, radius, [a])
+        free = free_space(blocked, self.margin_m / res, [a])
         labels, _ = ndimage.label(free)
         cells = np.argwhere(labels == labels[a[0], a[1]])
         return bool(np.hypot(*(cells - a).T).max() * res < WEDGED_M)
@@ -375,8 +381,10 @@ class Controller:
         self._thread_goal = here - THREAD_GAIN_M if goal_m is None else goal_m
         if not here > self._thread_goal:
             return None  # already as far as the sequence was to take the robot
+        # The clearance is to the faces (half a cell nearer than the cells' centres): the robot radius
+        # the margin stands for.
         return thread_passage(pose, clearance_m, field_m, cfg.turn_rad, cfg.forward_step,
-                              cfg.robot_radius, gain_m=here - self._thread_goal,
+                              self.margin_m - spec.resolution / 2, gain_m=here - self._thread_goal,
                               max_moves=THREAD_MOVES,
                               tried=lambda yaw: self.blocked_moves.tried(self.steps, pose[:2], yaw))
 
@@ -405,7 +413,7 @@ class Controller:
             rows, cols = slice(lo[0], hi[0]), slice(lo[1], hi[1])
             blocked = occupied[rows, cols] | self.bump_marks.mask(self.steps, rows, cols)
             clearance = obstacle_distance(blocked)
-            radius = clearance_radius(cfg.robot_radius, spec.resolution) / spec.resolution
+            radius = self.margin_m / spec.resolution
             window = free_space(blocked, radius, [a, t], distance=clearance)
             speed = clearance_speed(clearance, radius, cfg.comfort_margin / spec.resolution)
             distance = _geodesic_field(window, t, spec.resolution, speed)

@@ -203,7 +203,7 @@ class Navigator:
             return self.controller.unwedge(mapper.occupied, pose) or Action.TURN_LEFT
         target = self.goal if goal_distance < self.config.policy.stg_distance else self.plan.stg
         bounds = mapper.planning_window(pose, self.goal)
-        out = self.controller.act(mapper.occupied, pose, target, bounds)
+        out = self.controller.act(mapper.occupied, pose, target, bounds, self.plan.margin_m)
         if out.action != Action.STOP:
             return out.action
         if self.since_plan < JUST_PLANNED:
@@ -221,7 +221,7 @@ class Navigator:
         self._replan(mapper, pose)
         if self.plan is None:
             return Action.TURN_LEFT
-        out = self.controller.act(mapper.occupied, pose, self.plan.stg, bounds)
+        out = self.controller.act(mapper.occupied, pose, self.plan.stg, bounds, self.plan.margin_m)
         escape = self.policy.escape
         if out.action == Action.STOP and escape is not None and self.plan.source is not escape:
             # The controller cannot reach what the planner chose (the belief can call a cell free
@@ -231,5 +231,5 @@ class Navigator:
                 plan.source = escape
                 self.plan, self.last_stg = plan, plan.stg
                 self.plan_modes[f"escape: {plan.reason}"] += 1
-                out = self.controller.act(mapper.occupied, pose, self.plan.stg, bounds)
+                out = self.controller.act(mapper.occupied, pose, self.plan.stg, bounds, self.plan.margin_m)
         return Action.TURN_LEFT if out.action == Action.STOP else out.action

@@ -19,3 +19,6 @@ class Plan:
     # unreachable), e.g. a frontier blacklisted; None: the goal is simply replanned.
     give_up: Callable[[], None] | None = field(default=None, repr=False, compare=False)
     source: object = field(default=None, repr=False, compare=False)  # the policy that made it
+    # The inflation radius (m) the plan was made with, which the controller must drive it with; None:
+    # the usual one (`traversable.clearance_radius`).
+    margin_m: float | None = None

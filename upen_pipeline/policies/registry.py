@@ -19,6 +19,7 @@ from upen_pipeline.policies.frontier import FrontierPolicy
 from upen_pipeline.policies.policy import Chain, Policy
 from upen_pipeline.policies.random_walk import RandomWalk
 from upen_pipeline.policies.straight import StraightToGoal
+from upen_pipeline.policies.tight_passage import TightFrontier, TightPassage
 from upen_pipeline.policies.traversable import clearance_radius
 from upen_pipeline.policies.upen import UpenExplore, UpenParams, UpenPointNav
 
@@ -98,13 +99,14 @@ def _radius(config: Config) -> float:
 
 def _explore_with(first: Callable[[Config, Method], Policy] | None, frontiers_on_belief: bool = False):
     """An exploration chain: `first` (if any), then frontiers (of the fused map when
-    `frontiers_on_belief`, else of the observed map); frontiers are also the escape when the
-    controller cannot reach the goal another policy chose."""
+    `frontiers_on_belief`, else of the observed map), then those only the least margin reaches;
+    frontiers are also the escape when the controller cannot reach the goal another policy chose."""
 
     def build(config: Config, method: Method) -> Policy:
         frontier = FrontierPolicy(_radius(config), on_belief=frontiers_on_belief)
+        tight = TightFrontier(config.robot.radius, config.mapping.resolution, on_belief=frontiers_on_belief)
         head = [first(config, method)] if first is not None else []
-        return Chain([*head, frontier], escape=frontier)
+        return Chain([*head, frontier, tight], escape=frontier)
 
     return build
 
@@ -118,13 +120,16 @@ def _random(config: Config, method: Method) -> Policy:
 
 
 def _pointnav_with(first: Callable[[Config, Method], Policy] | None):
-    """A point-goal chain: `first` (if any), the observed-map planner, then straight to the goal."""
+    """A point-goal chain: `first` (if any), the observed-map planner, the same with the least margin
+    (a passage the usual one closes), then straight to the goal."""
 
     def build(config: Config, method: Method) -> Policy:
         params = method.upen_params(config)
-        direct = DirectPolicy(params, _radius(config), config.planner.occupied_threshold)
+        threshold = config.planner.occupied_threshold
+        direct = DirectPolicy(params, _radius(config), threshold)
+        tight = TightPassage(params, config.robot.radius, config.mapping.resolution, threshold)
         head = [first(config, method)] if first is not None else []
-        return Chain([*head, direct, StraightToGoal()])
+        return Chain([*head, direct, tight, StraightToGoal()])
 
     return build
 

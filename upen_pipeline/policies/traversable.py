@@ -25,6 +25,13 @@ def clearance_radius(robot_radius: float, resolution: float) -> float:
     return robot_radius + resolution / 2
 
 
+def tight_radius(robot_radius: float, resolution: float) -> float:
+    """The least inflation (m) under which the robot may still fit: an obstacle's face may also lie
+    half a cell farther than the centre of the cell that maps it. Only a way the usual margin
+    (`clearance_radius`) closes is planned and driven with it (`policies/tight_passage.py`)."""
+    return robot_radius - resolution / 2
+
+
 def obstacle_distance(occupied: np.ndarray) -> np.ndarray:
     """Distance (cells) from each cell to the nearest occupied one (inf everywhere without obstacles)."""
     if not occupied.any():
