@@ -239,7 +239,7 @@ def test_a_stuck_explorer_gives_up_its_goal_and_replans_at_once():
     stats = navigator.stats()
     assert stats["stalls_detected"] == 1
     assert stats["plan_modes"].get("progress: frontier") == 1
-    frontier = navigator.policy.policies[0]
+    frontier = navigator.policy.escape  # the chain's frontier search (also its escape)
     assert len(frontier.blacklist) >= 1 and not frontier.blacklist.allows(stgs[-2][None])[0]
     assert np.linalg.norm(stgs[-1] - stgs[-2]) >= 0.5  # a new goal, far from the one given up
 
@@ -285,7 +285,7 @@ def test_a_wedge_marks_the_goal_that_led_the_robot_there_unreachable():
                                            navigator.controller.steps)
     navigator.act(mapper, pose, timer)
     assert navigator.controller.probes == 1 and navigator.stats()["wedge_probes"] == 1
-    frontier = navigator.policy.policies[0]
+    frontier = navigator.policy.escape  # the chain's frontier search (also its escape)
     assert not frontier.blacklist.allows(stg[None])[0]
 
 

@@ -18,6 +18,7 @@ from upen_pipeline.policies.navigator import Navigator
 from upen_pipeline.policies.policy import Chain
 from upen_pipeline.policies.registry import make_policy
 from upen_pipeline.policies.straight import StraightToGoal
+from upen_pipeline.policies.tight_passage import TIGHT_AFTER
 from upen_pipeline.policies.traversable import clearance_radius, tight_radius
 from upen_pipeline.policies.upen import UpenParams
 from upen_pipeline.sim.geodesic import ClearanceField
@@ -91,7 +92,9 @@ def test_the_point_goal_chain_drives_through_a_doorway_the_usual_margin_closes(d
     cfg, mapper, truth = doorway
     pose, modes = drive(cfg, mapper, truth, make_policy(cfg, "pointnav"))
     assert np.hypot(*(pose[:2] - GOAL)) <= cfg.policy.success_radius
-    assert modes["tight passage"] >= 1 and "straight to goal" not in modes
+    # It waited for three searches in a row without a way (the last resort drove meanwhile).
+    assert modes["shortest on observed map (tight passage)"] >= 1
+    assert modes["straight to goal"] == TIGHT_AFTER - 1
     # Without it the chain's last resort heads straight for the goal, into the wall beside the doorway.
     params = UpenParams.from_config(cfg)
     usual = Chain([DirectPolicy(params, clearance_radius(RADIUS, RES)), StraightToGoal()])
@@ -118,6 +121,8 @@ def test_an_explorer_whose_frontiers_all_lie_behind_a_tight_doorway_is_sent_thro
     view = MapView(mapper, (slice(0, 200), slice(0, 200)))
     pose = np.array([-1.0, 0.0, 0.0])
     assert FrontierPolicy(clearance_radius(RADIUS, RES)).plan(view, pose, None, 0) is None
-    plan = make_policy(cfg, "explore").plan(view, pose, None, 0)
+    chain = make_policy(cfg, "explore")
+    assert [chain.plan(view, pose, None, 0) for _ in range(TIGHT_AFTER - 1)] == [None] * (TIGHT_AFTER - 1)
+    plan = chain.plan(view, pose, None, 0)  # the third search in a row that found no way
     assert plan.reason == "frontier (tight passage)" and plan.margin_m == tight_radius(RADIUS, RES)
     assert plan.stg[0] > 0.8  # beyond the doorway

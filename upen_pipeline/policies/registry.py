@@ -19,8 +19,8 @@ from upen_pipeline.policies.frontier import FrontierPolicy
 from upen_pipeline.policies.policy import Chain, Policy
 from upen_pipeline.policies.random_walk import RandomWalk
 from upen_pipeline.policies.straight import StraightToGoal
-from upen_pipeline.policies.tight_passage import TightFrontier, TightPassage
-from upen_pipeline.policies.traversable import clearance_radius
+from upen_pipeline.policies.tight_passage import TightPassage
+from upen_pipeline.policies.traversable import clearance_radius, tight_radius
 from upen_pipeline.policies.upen import UpenExplore, UpenParams, UpenPointNav
 
 TASKS = ("explore", "pointnav")
@@ -97,16 +97,22 @@ def _radius(config: Config) -> float:
     return clearance_radius(config.robot.radius, config.mapping.resolution)
 
 
+def _tight_radius(config: Config) -> float:
+    """The least inflation, for the passages the usual one closes (`tight_passage.py`)."""
+    return tight_radius(config.robot.radius, config.mapping.resolution)
+
+
 def _explore_with(first: Callable[[Config, Method], Policy] | None, frontiers_on_belief: bool = False):
     """An exploration chain: `first` (if any), then frontiers (of the fused map when
-    `frontiers_on_belief`, else of the observed map), then those only the least margin reaches;
-    frontiers are also the escape when the controller cannot reach the goal another policy chose."""
+    `frontiers_on_belief`, else of the observed map; with the least margin after none was reachable a
+    few times in a row); frontiers are also the escape when the controller cannot reach the goal
+    another policy chose."""
 
     def build(config: Config, method: Method) -> Policy:
         frontier = FrontierPolicy(_radius(config), on_belief=frontiers_on_belief)
-        tight = TightFrontier(config.robot.radius, config.mapping.resolution, on_belief=frontiers_on_belief)
+        tight = FrontierPolicy(_tight_radius(config), on_belief=frontiers_on_belief)
         head = [first(config, method)] if first is not None else []
-        return Chain([*head, frontier, tight], escape=frontier)
+        return Chain([*head, TightPassage(frontier, tight, _tight_radius(config))], escape=frontier)
 
     return build
 
@@ -120,16 +126,16 @@ def _random(config: Config, method: Method) -> Policy:
 
 
 def _pointnav_with(first: Callable[[Config, Method], Policy] | None):
-    """A point-goal chain: `first` (if any), the observed-map planner, the same with the least margin
-    (a passage the usual one closes), then straight to the goal."""
+    """A point-goal chain: `first` (if any), the observed-map planner (with the least margin after it
+    found no way a few times in a row: a passage the usual one closes), then straight to the goal."""
 
     def build(config: Config, method: Method) -> Policy:
         params = method.upen_params(config)
         threshold = config.planner.occupied_threshold
         direct = DirectPolicy(params, _radius(config), threshold)
-        tight = TightPassage(params, config.robot.radius, config.mapping.resolution, threshold)
+        tight = DirectPolicy(params, _tight_radius(config), threshold)
         head = [first(config, method)] if first is not None else []
-        return Chain([*head, direct, tight, StraightToGoal()])
+        return Chain([*head, TightPassage(direct, tight, _tight_radius(config)), StraightToGoal()])
 
     return build
 
