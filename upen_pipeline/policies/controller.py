@@ -218,7 +218,7 @@ class Controller:
         `margin_m`: the inflation radius the target's plan was made with (None: the usual one); the
         field, the wedge test and the lattice search all keep it."""
         cfg = self.config
-        self.margin_m = self.usual_margin if margin_m is None else float(margin_m)
+        self._keep_margin(margin_m)
         if self._course is not None:
             action = self._follow_thread(occupied, pose)
             if action is not None:
@@ -258,11 +258,15 @@ class Controller:
         self.last_action = action
         return ControlOutput(action, reached=reached, reachable=reachable)
 
+    def _keep_margin(self, margin_m: float | None) -> None:
+        """Inflate by `margin_m` (None: the usual margin) until told otherwise."""
+        self.margin_m = self.usual_margin if margin_m is None else float(margin_m)
+
     def unwedge(self, occupied: np.ndarray, pose, margin_m: float | None = None) -> Action | None:
         """The next action feeling for a way out when the robot is wedged (or one under way); else None.
         Also for a robot without a goal: wedged, no planner finds a valid place to start from.
         `margin_m`: as for `act`."""
-        self.margin_m = self.usual_margin if margin_m is None else float(margin_m)
+        self._keep_margin(margin_m)
         if not self._escape:
             if not self.wedged(occupied, pose):
                 return None
