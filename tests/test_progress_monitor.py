@@ -305,7 +305,7 @@ def test_a_second_stall_in_the_same_place_sends_the_robot_back_along_its_trail()
 
 # -- the coverage rescue ---------------------------------------------------------------------------
 def test_the_rescue_starts_after_a_window_without_new_map_and_ends_once_the_map_has_grown():
-    rescue = CoverageRescue(RescueConfig(window=10, min_area_m2=0.5, area_m2=2.0), 0.18)
+    rescue = CoverageRescue(RescueConfig(window=10, min_area_m2=0.5, area_m2=2.0), 0.18, 0.13)
     starts = [t + 1 for t in range(15) if rescue.update(5.0)]
     assert starts == [11] and rescue.active and rescue.rescues == 1  # moving about is no progress here
     for area in (5.5, 6.5, 6.9):
@@ -321,11 +321,11 @@ def test_the_rescue_starts_after_a_window_without_new_map_and_ends_once_the_map_
 
 
 def test_a_rescue_that_reveals_nothing_for_a_window_hands_back():
-    rescue = CoverageRescue(RescueConfig(window=10, min_area_m2=0.5, area_m2=2.0), 0.18)
+    rescue = CoverageRescue(RescueConfig(window=10, min_area_m2=0.5, area_m2=2.0), 0.18, 0.13)
     starts = [t + 1 for t in range(25) if rescue.update(5.0)]
     assert starts == [11] and not rescue.active  # the second silent window ended it
     assert rescue.revealed_m2 == 0.0
-    assert not any(CoverageRescue(RescueConfig(0, 0.5, 2.0), 0.18).update(5.0) for _ in range(50))
+    assert not any(CoverageRescue(RescueConfig(0, 0.5, 2.0), 0.18, 0.13).update(5.0) for _ in range(50))
 
 
 def test_the_rescue_goes_to_the_observed_frontier_that_the_prediction_hides(two_rooms):

@@ -17,6 +17,7 @@ from upen_pipeline.policies.frontier import FrontierPolicy
 from upen_pipeline.policies.navigator import Navigator
 from upen_pipeline.policies.policy import Chain
 from upen_pipeline.policies.registry import make_policy
+from upen_pipeline.policies.rescue import CoverageRescue, RescueConfig
 from upen_pipeline.policies.straight import StraightToGoal
 from upen_pipeline.policies.tight_passage import TIGHT_AFTER
 from upen_pipeline.policies.traversable import clearance_radius, tight_radius
@@ -126,3 +127,18 @@ def test_an_explorer_whose_frontiers_all_lie_behind_a_tight_doorway_is_sent_thro
     plan = chain.plan(view, pose, None, 0)  # the third search in a row that found no way
     assert plan.reason == "frontier (tight passage)" and plan.margin_m == tight_radius(RADIUS, RES)
     assert plan.stg[0] > 0.8  # beyond the doorway
+
+
+def test_the_coverage_rescue_goes_through_a_tight_doorway_at_its_first_search():
+    """The rescue is the last resort already: it does not wait for misses in a row."""
+    cfg = load_config("explore", ["mapping.global_shape=[200,200]"])
+    mapper = Mapper(cfg)
+    classes = walls(mapper.spec, 4, 3)
+    _, beyond = mapper.spec.world_to_cell([1.2, 0.0])
+    classes[1:-1, beyond:-1] = 0
+    write(mapper, classes)
+    view = MapView(mapper, (slice(0, 200), slice(0, 200)))
+    rescue = CoverageRescue(RescueConfig(10, 0.5, 2.0), clearance_radius(RADIUS, RES), tight_radius(RADIUS, RES))
+    plan = rescue.policy.plan(view, np.array([-1.0, 0.0, 0.0]), None, 0)
+    assert plan.reason == "frontier (tight passage)" and plan.margin_m == tight_radius(RADIUS, RES)
+    assert plan.stg[0] > 0.8

@@ -30,7 +30,7 @@ from upen_pipeline.policies.plan import Plan
 from upen_pipeline.policies.policy import Policy
 from upen_pipeline.policies.progress import UNREACHABLE_RADIUS_M, ProgressConfig, ProgressMonitor
 from upen_pipeline.policies.rescue import CoverageRescue, RescueConfig
-from upen_pipeline.policies.traversable import clearance_radius
+from upen_pipeline.policies.traversable import clearance_radius, tight_radius
 
 REACHED_M = 0.25  # a short-term goal this close is reached: plan the next one
 GIVE_UP_M = 0.3  # a goal its policy gives up on arrival (a frontier) is given up this close
@@ -60,7 +60,8 @@ class Navigator:
         rescue = RescueConfig.from_policy(p)
         if task != "explore":  # a point goal is found by going to it: never rescue
             rescue = replace(rescue, window=0)
-        self.rescue = CoverageRescue(rescue, clearance_radius(config.robot.radius, config.mapping.resolution))
+        radius, resolution = config.robot.radius, config.mapping.resolution
+        self.rescue = CoverageRescue(rescue, clearance_radius(radius, resolution), tight_radius(radius, resolution))
         self.reset()
 
     def reset(self, goal=None) -> None:
