@@ -138,7 +138,8 @@ def test_the_coverage_rescue_goes_through_a_tight_doorway_at_its_first_search():
     classes[1:-1, beyond:-1] = 0
     write(mapper, classes)
     view = MapView(mapper, (slice(0, 200), slice(0, 200)))
-    rescue = CoverageRescue(RescueConfig(10, 0.5, 2.0), clearance_radius(RADIUS, RES), tight_radius(RADIUS, RES))
+    rescue = CoverageRescue(RescueConfig(10, 0.5, 2.0), clearance_radius(RADIUS, RES),
+                            tight_radius(RADIUS, RES))
     plan = rescue.policy.plan(view, np.array([-1.0, 0.0, 0.0]), None, 0)
     assert plan.reason == "frontier (tight passage)" and plan.margin_m == tight_radius(RADIUS, RES)
     assert plan.stg[0] > 0.8

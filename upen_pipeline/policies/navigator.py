@@ -61,7 +61,8 @@ class Navigator:
         if task != "explore":  # a point goal is found by going to it: never rescue
             rescue = replace(rescue, window=0)
         radius, resolution = config.robot.radius, config.mapping.resolution
-        self.rescue = CoverageRescue(rescue, clearance_radius(radius, resolution), tight_radius(radius, resolution))
+        self.rescue = CoverageRescue(rescue, clearance_radius(radius, resolution),
+                                     tight_radius(radius, resolution))
         self.reset()
 
     def reset(self, goal=None) -> None:
