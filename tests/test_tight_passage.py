@@ -112,15 +112,19 @@ def test_a_doorway_narrower_than_the_robot_stays_closed_also_to_the_tight_margin
     assert paths_to_goal(space, (-1.0, 0.0), GOAL, k=1, seed=0, max_iterations=20000) == []
 
 
-def test_an_explorer_whose_frontiers_all_lie_behind_a_tight_doorway_is_sent_through_it():
-    cfg = load_config("explore", ["mapping.global_shape=[200,200]", "policy.method=fbe-observed"])
+def shut_out(cfg):
+    """A map whose every frontier lies behind the 0.40 m doorway: the view of it and the robot's pose."""
     mapper = Mapper(cfg)
     classes = walls(mapper.spec, 4, 3)  # the 0.40 m doorway on the map
     _, beyond = mapper.spec.world_to_cell([1.2, 0.0])
     classes[1:-1, beyond:-1] = 0  # past the doorway's far side, the rest of the building is unseen
     write(mapper, classes)
-    view = MapView(mapper, (slice(0, 200), slice(0, 200)))
-    pose = np.array([-1.0, 0.0, 0.0])
+    return MapView(mapper, (slice(0, 200), slice(0, 200))), np.array([-1.0, 0.0, 0.0])
+
+
+def test_an_explorer_whose_frontiers_all_lie_behind_a_tight_doorway_is_sent_through_it():
+    cfg = load_config("explore", ["mapping.global_shape=[200,200]", "policy.method=fbe-observed"])
+    view, pose = shut_out(cfg)
     assert FrontierPolicy(clearance_radius(RADIUS, RES)).plan(view, pose, None, 0) is None
     chain = make_policy(cfg, "explore")
     assert [chain.plan(view, pose, None, 0) for _ in range(TIGHT_AFTER - 1)] == [None] * (TIGHT_AFTER - 1)
@@ -131,15 +135,9 @@ def test_an_explorer_whose_frontiers_all_lie_behind_a_tight_doorway_is_sent_thro
 
 def test_the_coverage_rescue_goes_through_a_tight_doorway_at_its_first_search():
     """The rescue is the last resort already: it does not wait for misses in a row."""
-    cfg = load_config("explore", ["mapping.global_shape=[200,200]"])
-    mapper = Mapper(cfg)
-    classes = walls(mapper.spec, 4, 3)
-    _, beyond = mapper.spec.world_to_cell([1.2, 0.0])
-    classes[1:-1, beyond:-1] = 0
-    write(mapper, classes)
-    view = MapView(mapper, (slice(0, 200), slice(0, 200)))
+    view, pose = shut_out(load_config("explore", ["mapping.global_shape=[200,200]"]))
     rescue = CoverageRescue(RescueConfig(10, 0.5, 2.0), clearance_radius(RADIUS, RES),
                             tight_radius(RADIUS, RES))
-    plan = rescue.policy.plan(view, np.array([-1.0, 0.0, 0.0]), None, 0)
+    plan = rescue.policy.plan(view, pose, None, 0)
     assert plan.reason == "frontier (tight passage)" and plan.margin_m == tight_radius(RADIUS, RES)
     assert plan.stg[0] > 0.8
