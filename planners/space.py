@@ -118,6 +118,7 @@ class GridPlanningSpace:
                 raise ValueError(f"unknown mask has shape {unknown.shape}, expected {p.shape}")
             unknown = unknown.astype(bool)
             blocked = (blocked & ~unknown) if unknown_is_free else (blocked | unknown)
+        self.blocked: np.ndarray = blocked  # before inflation: what blocks a view across the grid
         self.free_mask: np.ndarray = ~_dilate_disk(blocked, self.robot_radius / self.resolution)
         self.corner_valid: np.ndarray = _corner_validity(self.free_mask)
         self._corner_rows = self.corner_valid.tolist()  # nested Python bools: fastest lookup from C++

@@ -9,6 +9,7 @@ from upen_pipeline.config import load_config
 from upen_pipeline.geometry import GridSpec, compose
 from upen_pipeline.policies.controller import Controller, ControllerConfig
 from upen_pipeline.policies.frontier import FrontierPolicy, frontier_clusters
+from upen_pipeline.policies.path_view import PathView
 from upen_pipeline.policies.registry import get_method
 from upen_pipeline.policies.traversable import free_space
 from upen_pipeline.policies.upen import UpenExplore, UpenParams, UpenPointNav, mean_along, ucb_scores
@@ -76,16 +77,21 @@ def test_variants_are_configuration_only():
     assert weights == {"upen": (0.1, 0.5), "upen-occ": (0.0, 0.0), "upen-greedy": (0.0, 0.5)}
 
 
-def test_exploration_prefers_the_branch_into_high_variance():
+@pytest.mark.parametrize("branch_score", ["path", "view"])
+def test_exploration_prefers_the_branch_into_high_variance(branch_score):
     occ = np.full(SPEC.shape, 0.05, np.float32)
     variance = np.zeros(SPEC.shape, np.float32)
     variance[:, 80:] = 0.2  # uncertain region east of x = 4 m
-    policy = UpenExplore(UpenParams(candidates=10, branch_length=2.5), 0.18)
-    plan = policy.explore(space(occ), variance, np.array([3.0, 3.0, 0.0]), 3, SPEC)
+    policy = UpenExplore(UpenParams(candidates=10, branch_length=2.5, branch_score=branch_score), 0.18)
+    grid = space(occ)
+    plan = policy.explore(grid, variance, np.array([3.0, 3.0, 0.0]), 3, SPEC)
     assert plan is not None and len(plan.candidates) >= 8
     assert plan.stg[0] > 3.5  # heads east
     best = max(plan.scores)
-    assert best == pytest.approx(mean_along(variance, plan.path, SPEC))
+    if branch_score == "path":  # the paper's Eq. 1: the cells the branch passes
+        assert best == pytest.approx(mean_along(variance, plan.path, SPEC))
+    else:  # the floor the camera sees while driving it
+        assert best == pytest.approx(PathView().means(variance, [plan.path], grid.blocked, SPEC)[0])
     assert all(np.linalg.norm(np.diff(c, axis=0), axis=1).sum() <= 2.5 + 0.05 for c in plan.candidates)
 
 

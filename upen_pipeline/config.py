@@ -197,6 +197,9 @@ class PolicyConfig(_Section):
     # The variance exploration maximises: of P(free) (can the robot drive there?) or, as the paper, of
     # P(occupied); with the void class the latter is high along the whole outside of the walls.
     explore_variance_of: Literal["free", "occupied"] = "free"
+    # What a local branch's mean variance is taken over: the cells it passes (the paper's Eq. 1) or
+    # the floor the camera sees while driving it ("view"; the camera never sees the cells it drives on).
+    branch_score: Literal["path", "view"] = "view"
     stg_distance: float = Field(2.5, gt=0.0)
     success_radius: float = Field(0.2, gt=0.0)
     # Point-goal: STOP this near the goal by the pose estimate. "auto": 0.75 x success_radius with exact

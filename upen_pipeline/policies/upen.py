@@ -1,8 +1,10 @@
 """UPEN's path-selection objectives (paper section III-B, III-C) over OMPL candidate paths.
 
 Exploration: candidates are goal-free branches of bounded length from the agent; the chosen one has
-the highest MEAN epistemic uncertainty (variance across ensemble members of P(occupied)) over the
-cells it passes through (paper Eq. 1; the authors' code sums it, which favours long branches).
+the highest MEAN epistemic uncertainty (variance across ensemble members) over the floor the camera
+sees while driving it (`path_view.py`, `branch_score` "view"), or over the cells it passes through
+("path": paper Eq. 1; the authors' code sums it, which favours long branches). The camera never sees
+the floor it stands on, so Eq. 1 scores a branch by cells driving it cannot reveal.
 
 Point-goal: candidates are independent solves to the goal; for each candidate and member i,
 p_i = max P_i(occupied) over the path's cells; with mu, sigma over members and d the path length
@@ -35,6 +37,7 @@ from planners import (
 )
 from upen_pipeline.camera import nearest_floor_seen
 from upen_pipeline.geometry import GridSpec
+from upen_pipeline.policies.path_view import PathView
 from upen_pipeline.policies.plan import Plan
 from upen_pipeline.policies.policy import Policy
 from upen_pipeline.policies.progress import UnreachablePlaces
@@ -63,6 +66,11 @@ class UpenParams:
     candidates_from: str = "auto"  # exploration candidates: "tree", "goals" or "auto" (tree where it grows)
     variance_of: str = "free"  # exploration's uncertainty map: variance of P(free) or of P(occupied)
     view_near_m: float = 1.25  # the floor nearer than this is out of the camera's view
+    view_far_m: float = 3.0  # the floor farther than this is not mapped
+    view_hfov_deg: float = 90.0
+    # Local branches scored over the cells they pass ("path", paper Eq. 1) or over the cells the
+    # camera sees of the floor while driving them ("view", `path_view.py`).
+    branch_score: str = "view"
 
     @classmethod
     def from_config(cls, config, **overrides) -> UpenParams:
@@ -82,6 +90,8 @@ class UpenParams:
             "explore_far": policy.explore_far, "variance_of": policy.explore_variance_of,
             "planner_params": dict(p.params), "candidates_from": p.candidates_from,
             "view_near_m": nearest_floor_seen(s.width, s.height, s.hfov_deg, s.camera_height),
+            "view_far_m": config.mapping.proj_max_depth, "view_hfov_deg": s.hfov_deg,
+            "branch_score": policy.branch_score,
         }
         return cls(**{**values, **overrides})
 
@@ -186,7 +196,8 @@ LOOKED_AT_M = 1.0  # a place this near one the agent has looked at is not a far 
 
 
 class UpenExplore(_UpenPolicy):
-    """Paper Eq. 1: the goal-free branch of highest mean ensemble variance.
+    """Paper Eq. 1: the goal-free branch of highest mean ensemble variance (over the floor it lets the
+    camera see, or over its own cells: `params.branch_score`).
 
     When no branch is informative, the agent goes to look at a far uncertain place, and keeps going
     there at later replans (unless a branch is informative again) until it is in view, nothing near
@@ -252,7 +263,7 @@ class UpenExplore(_UpenPolicy):
                                           time_limit=p.time_limit, params=p.planner_params,
                                           objective_factory=objective, deadline=deadline)
         branches = self._reachable(branches, [b[-1] for b in branches])
-        scores = self._scores(variance, branches, spec, seed)
+        scores = self._scores(variance, branches, space, spec, seed)
         if branches and max(scores) > p.min_uncertainty:
             best = int(np.argmax(scores))
             return Plan(stg=branches[best][-1], path=branches[best], candidates=branches, scores=scores,
@@ -263,9 +274,13 @@ class UpenExplore(_UpenPolicy):
         # 2.5 m): look farther, with paths to the most uncertain places, scored the same way.
         return self._uncertain_places(space, variance, pose, seed, spec, deadline)
 
-    def _scores(self, variance, paths, spec: GridSpec, seed: int) -> list[float]:
-        if self.params.scores == "random":  # what the objective adds: the same candidates, ranked at random
+    def _scores(self, variance, paths, space: GridPlanningSpace, spec: GridSpec, seed: int) -> list[float]:
+        p = self.params
+        if p.scores == "random":  # what the objective adds: the same candidates, ranked at random
             return _random_scores(len(paths), seed)
+        if p.branch_score == "view":
+            view = PathView(near_m=p.view_near_m, far_m=p.view_far_m, hfov_deg=p.view_hfov_deg)
+            return view.means(variance, paths, space.blocked, spec)
         return [mean_along(variance, b, spec) for b in paths]
 
     def _far_scores(self, masses: list[float], paths, seed: int) -> list[float]:

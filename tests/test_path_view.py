@@ -1,0 +1,58 @@
+"""The floor a path lets the camera see, and local branches scored by it (`policy.branch_score=view`)."""
+
+import numpy as np
+import pytest
+
+from planners import GridPlanningSpace
+from upen_pipeline.config import load_config
+from upen_pipeline.geometry import GridSpec
+from upen_pipeline.policies.path_view import PathView
+from upen_pipeline.policies.upen import UpenExplore, UpenParams
+
+SPEC = GridSpec((0.0, 0.0), 0.05, (200, 300))  # 10 x 15 m
+
+
+def seen_xy(cells: np.ndarray) -> np.ndarray:
+    rc = np.stack(np.unravel_index(cells, SPEC.shape), axis=1)
+    return SPEC.cell_to_world(rc)
+
+
+def test_a_straight_path_sees_the_cone_ahead_of_each_pose_and_nothing_past_a_wall():
+    blocking = np.zeros(SPEC.shape, dtype=bool)
+    blocking[:, 200] = True  # a wall across the grid at x = 10 m
+    view = PathView(near_m=1.25, far_m=3.0, hfov_deg=90.0)
+    xy = seen_xy(view.cells(np.array([[5.0, 5.0], [8.0, 5.0]]), blocking, SPEC))
+    assert len(xy) > 0
+    # Poses at x = 5 ... 7.5 face +x: the floor seen starts 1.25 m ahead within the cone, ends at the wall.
+    assert xy[:, 0].min() == pytest.approx(5.0 + 1.25 * np.cos(np.pi / 4), abs=0.1)
+    assert xy[:, 0].max() < 10.0
+    assert np.all(np.abs(xy[:, 1] - 5.0) <= 3.0 * np.sin(np.pi / 4) + 0.1)
+    # Nothing the robot drives over near its start is seen (the camera's blind zone).
+    assert not np.any((np.abs(xy[:, 0] - 5.2) < 0.15) & (np.abs(xy[:, 1] - 5.0) < 0.15))
+    # Beside the last pose (x = 7.5), the floor 2 m ahead is seen, the floor 2 m behind the wall is not.
+    assert np.any(np.hypot(xy[:, 0] - 9.5, xy[:, 1] - 5.0) < 0.1)
+    assert not np.any(xy[:, 0] > 10.0)
+    assert len(view.cells(np.array([[5.0, 5.0]]), blocking, SPEC)) == 0  # no motion, no heading
+
+
+def test_view_scores_prefer_the_branch_that_looks_at_uncertain_floor_over_one_that_drives_through_it():
+    occupancy = np.zeros(SPEC.shape, np.float32)
+    occupancy[:, 250] = 1.0  # a wall at x = 12.5 m
+    space = GridPlanningSpace(occupancy, SPEC.origin_xy, SPEC.resolution, 0.18)
+    variance = np.zeros(SPEC.shape, np.float32)
+    variance[60:140, 130:170] = 0.05  # x 6.5-8.5 m: uncertain floor 1.5-3.5 m east of the agent at x = 5
+    variance[60:140, 252:300] = 0.05  # behind the wall: no view reaches it
+    east = np.array([[5.0, 5.0], [6.0, 5.0]])  # looks at the uncertain floor ahead
+    # Passes beside it, then faces the wall.
+    through = np.array([[5.0, 3.0], [9.0, 3.0], [9.0, 5.0], [12.0, 5.0]])
+    config = load_config("explore")
+    assert config.policy.branch_score == "view"  # the default
+    view_policy = UpenExplore(UpenParams.from_config(config), 0.18)
+    paper = load_config("explore", ["policy.branch_score=path"])
+    path_policy = UpenExplore(UpenParams.from_config(paper), 0.18)
+    by_view = view_policy._scores(variance, [east, through], space, SPEC, seed=0)
+    by_path = path_policy._scores(variance, [east, through], space, SPEC, seed=0)
+    assert by_path[0] == 0.0 < by_path[1]  # Eq. 1 over the cells passed: only the second passes any
+    assert by_view[0] > by_view[1] > 0.0
+    assert view_policy.params.view_near_m == pytest.approx(1.25, abs=0.05)
+    assert view_policy.params.view_far_m == config.mapping.proj_max_depth

@@ -1,0 +1,81 @@
+"""What the camera sees of the floor while the robot drives a path: the cells a path would observe.
+
+Driving over a cell teaches the robot nothing about it: the camera never sees the floor nearer than
+`near_m` (1.25 m with the default sensor) and sees it up to the projection's `far_m` (3 m), in a
+cone of `hfov_deg` along the heading. So the cells worth scoring for a candidate path are those in
+view from the poses along it, facing the way it goes, up to the first cell that blocks the view.
+Rays are cast on the planner's occupancy (observed obstacles, bumps, the prediction's walls and
+void all block), so uncertainty behind a wall or inside furniture does not count.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planners import resample
+from upen_pipeline.geometry import GridSpec
+
+
+@dataclass(frozen=True)
+class PathView:
+    near_m: float = 1.25  # nearest floor in view (camera.nearest_floor_seen)
+    far_m: float = 3.0  # farthest floor mapped (mapping.proj_max_depth)
+    hfov_deg: float = 90.0
+    pose_every_m: float = 0.5  # poses along the path the view is taken from
+    rays: int = 46  # across the field of view: 2 deg apart, 0.1 m at 3 m
+
+    def cells(self, path: np.ndarray, blocking: np.ndarray, spec: GridSpec) -> np.ndarray:
+        """Flat indices (into `blocking`, shape `spec.shape`) of the floor cells in view from the path,
+        each once, sorted. `blocking` (h, w) bool: cells the view does not pass."""
+        return np.flatnonzero(self._seen_masks([path], blocking, spec)[0])
+
+    def means(self, values: np.ndarray, paths: list, blocking: np.ndarray, spec: GridSpec) -> list[float]:
+        """Per path, the mean of `values` (h, w) over the cells in view from it (0 when none is)."""
+        flat = values.ravel()
+        return [float(flat[m].mean()) if m.any() else 0.0
+                for m in self._seen_masks(paths, blocking, spec)]
+
+    def _seen_masks(self, paths: list, blocking: np.ndarray, spec: GridSpec) -> list[np.ndarray]:
+        """Per path, a flat bool mask of the cells in view. Branches of one tree share their trunk:
+        each distinct pose is cast once."""
+        poses, owner = [], []
+        for i, path in enumerate(paths):
+            path = np.asarray(path, dtype=float)
+            if len(path) < 2:
+                continue
+            points = resample(path, self.pose_every_m)
+            step = np.diff(points, axis=0)
+            poses.append(np.column_stack([points[:-1], np.arctan2(step[:, 1], step[:, 0])]))
+            owner.append(np.full(len(step), i))
+        h, w = spec.shape
+        masks = [np.zeros(h * w, dtype=bool) for _ in paths]
+        if not poses:
+            return masks
+        poses, owner = np.concatenate(poses), np.concatenate(owner)
+        _, first, which = np.unique(poses, axis=0, return_index=True, return_inverse=True)
+        seen = self._cast(poses[first], blocking, spec)  # (U, R, S) flat cell or -1
+        for i, pose_index in zip(owner, which.ravel(), strict=True):
+            cells = seen[pose_index]
+            masks[i][cells[cells >= 0]] = True
+        return masks
+
+    def _cast(self, poses: np.ndarray, blocking: np.ndarray, spec: GridSpec) -> np.ndarray:
+        """(U, R, S) flat indices of the floor cells each ray sample of each pose sees, -1 where it sees
+        none (nearer than `near_m`, past the first blocking cell, off the grid)."""
+        half = np.deg2rad(self.hfov_deg) / 2.0
+        angles = poses[:, 2:3] + np.linspace(-half, half, self.rays)[None, :]  # (U, R)
+        ranges = np.arange(0.0, self.far_m + 1e-9, spec.resolution / 2.0)  # half a cell: no cell skipped
+        x = poses[:, 0, None, None] + np.cos(angles)[:, :, None] * ranges
+        y = poses[:, 1, None, None] + np.sin(angles)[:, :, None] * ranges
+        cols = np.floor((x - spec.origin_xy[0]) / spec.resolution).astype(np.int64)
+        rows = np.floor((y - spec.origin_xy[1]) / spec.resolution).astype(np.int64)
+        h, w = spec.shape
+        inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+        flat = np.where(inside, rows * w + cols, 0)
+        stops = blocking.ravel()[flat] | ~inside
+        # Samples before the first stop along each ray (argmax finds it; a ray without one sees to far_m).
+        first = np.where(stops.any(axis=-1), stops.argmax(axis=-1), len(ranges))
+        visible = (np.arange(len(ranges)) < first[..., None]) & (ranges >= self.near_m)
+        return np.where(visible, flat, -1)
