@@ -23,10 +23,15 @@ def test_a_straight_path_sees_the_cone_ahead_of_each_pose_and_nothing_past_a_wal
     view = PathView(near_m=1.25, far_m=3.0, hfov_deg=90.0)
     xy = seen_xy(view.cells(np.array([[5.0, 5.0], [8.0, 5.0]]), blocking, SPEC))
     assert len(xy) > 0
-    # Poses at x = 5 ... 7.5 face +x: the floor seen starts 1.25 m ahead within the cone, ends at the wall.
-    assert xy[:, 0].min() == pytest.approx(5.0 + 1.25 * np.cos(np.pi / 4), abs=0.1)
+    # Poses at x = 5 ... 7.5 face +x: each sees the floor 1.25-3 m ahead (z-depth) within 45 deg of its
+    # heading, and nothing past the wall.
+    assert xy[:, 0].min() == pytest.approx(5.0 + 1.25, abs=0.1)
     assert xy[:, 0].max() < 10.0
-    assert np.all(np.abs(xy[:, 1] - 5.0) <= 3.0 * np.sin(np.pi / 4) + 0.1)
+    poses_x = np.arange(5.0, 8.0, 0.5)
+    ahead = xy[:, 0, None] - poses_x[None, :]
+    in_view = (ahead >= 1.25 - 0.06) & (ahead <= 3.0 + 0.06) & (np.abs(xy[:, 1, None] - 5.0) <= ahead + 0.06)
+    assert in_view.any(axis=1).all()
+    assert np.abs(xy[:, 1] - 5.0).max() == pytest.approx(3.0, abs=0.1)  # the far corners of the view
     # Nothing the robot drives over near its start is seen (the camera's blind zone).
     assert not np.any((np.abs(xy[:, 0] - 5.2) < 0.15) & (np.abs(xy[:, 1] - 5.0) < 0.15))
     # Beside the last pose (x = 7.5), the floor 2 m ahead is seen, the floor 2 m behind the wall is not.

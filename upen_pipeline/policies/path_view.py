@@ -1,9 +1,10 @@
 """What the camera sees of the floor while the robot drives a path: the cells a path would observe.
 
 Driving over a cell teaches the robot nothing about it: the camera never sees the floor nearer than
-`near_m` (1.25 m with the default sensor) and sees it up to the projection's `far_m` (3 m), in a
-cone of `hfov_deg` along the heading. So the cells worth scoring for a candidate path are those in
-view from the poses along it, facing the way it goes, up to the first cell that blocks the view.
+`near_m` (1.25 m with the default sensor) ahead and maps it up to the projection's `far_m` (3 m of
+z-depth), within `hfov_deg` of the heading: a trapezoid ahead of each pose. So the cells worth
+scoring for a candidate path are those in view from the poses along it, facing the way it goes, up
+to the first cell that blocks the view.
 Rays are cast on the planner's occupancy (observed obstacles, bumps, the prediction's walls and
 void all block), so uncertainty behind a wall or inside furniture does not count.
 """
@@ -65,8 +66,12 @@ class PathView:
         """(U, R, S) flat indices of the floor cells each ray sample of each pose sees, -1 where it sees
         none (nearer than `near_m`, past the first blocking cell, off the grid)."""
         half = np.deg2rad(self.hfov_deg) / 2.0
-        angles = poses[:, 2:3] + np.linspace(-half, half, self.rays)[None, :]  # (U, R)
-        ranges = np.arange(0.0, self.far_m + 1e-9, spec.resolution / 2.0)  # half a cell: no cell skipped
+        offsets = np.linspace(-half, half, self.rays)
+        angles = poses[:, 2:3] + offsets[None, :]  # (U, R)
+        # Depth is z-depth: the floor is seen between near_m and far_m straight ahead, so a ray at
+        # angle a off the heading sees it from near_m / cos(a) to far_m / cos(a).
+        ranges = np.arange(0.0, self.far_m / np.cos(half) + 1e-9, spec.resolution / 2.0)  # half a cell
+        ahead = np.cos(offsets)[:, None] * ranges[None, :]  # (R, S) distance along the heading
         x = poses[:, 0, None, None] + np.cos(angles)[:, :, None] * ranges
         y = poses[:, 1, None, None] + np.sin(angles)[:, :, None] * ranges
         cols = np.floor((x - spec.origin_xy[0]) / spec.resolution).astype(np.int64)
@@ -77,5 +82,5 @@ class PathView:
         stops = blocking.ravel()[flat] | ~inside
         # Samples before the first stop along each ray (argmax finds it; a ray without one sees to far_m).
         first = np.where(stops.any(axis=-1), stops.argmax(axis=-1), len(ranges))
-        visible = (np.arange(len(ranges)) < first[..., None]) & (ranges >= self.near_m)
+        visible = (np.arange(len(ranges)) < first[..., None]) & (ahead >= self.near_m) & (ahead <= self.far_m)
         return np.where(visible, flat, -1)
