@@ -17,7 +17,7 @@ def seen_xy(cells: np.ndarray) -> np.ndarray:
     return SPEC.cell_to_world(rc)
 
 
-def test_a_straight_path_sees_the_cone_ahead_of_each_pose_and_nothing_past_a_wall():
+def test_a_straight_path_sees_the_floor_ahead_of_each_pose_and_nothing_past_a_wall():
     blocking = np.zeros(SPEC.shape, dtype=bool)
     blocking[:, 200] = True  # a wall across the grid at x = 10 m
     view = PathView(near_m=1.25, far_m=3.0, hfov_deg=90.0)

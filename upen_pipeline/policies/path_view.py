@@ -72,10 +72,10 @@ class PathView:
         # angle a off the heading sees it from near_m / cos(a) to far_m / cos(a).
         ranges = np.arange(0.0, self.far_m / np.cos(half) + 1e-9, spec.resolution / 2.0)  # half a cell
         ahead = np.cos(offsets)[:, None] * ranges[None, :]  # (R, S) distance along the heading
-        x = poses[:, 0, None, None] + np.cos(angles)[:, :, None] * ranges
-        y = poses[:, 1, None, None] + np.sin(angles)[:, :, None] * ranges
-        cols = np.floor((x - spec.origin_xy[0]) / spec.resolution).astype(np.int64)
-        rows = np.floor((y - spec.origin_xy[1]) / spec.resolution).astype(np.int64)
+        directions = np.stack([np.cos(angles), np.sin(angles)], axis=-1)  # (U, R, 2)
+        points = poses[:, None, None, :2] + directions[:, :, None, :] * ranges[:, None]
+        rc = spec.world_to_cell(points)  # (U, R, S, 2)
+        rows, cols = rc[..., 0], rc[..., 1]
         h, w = spec.shape
         inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
         flat = np.where(inside, rows * w + cols, 0)

@@ -224,6 +224,7 @@ class UpenExplore(_UpenPolicy):
         self.candidates_from = candidate_source(params.planner, params.candidates_from)
         self.far_goal: np.ndarray | None = None  # the far place the agent is on its way to
         self.looked_at = UnreachablePlaces(LOOKED_AT_M)  # far places the agent has been in view of
+        self.view = PathView(params.view_near_m, params.view_far_m, params.view_hfov_deg)  # branch_score view
 
     def reset(self) -> None:
         super().reset()
@@ -279,8 +280,7 @@ class UpenExplore(_UpenPolicy):
         if p.scores == "random":  # what the objective adds: the same candidates, ranked at random
             return _random_scores(len(paths), seed)
         if p.branch_score == "view":
-            view = PathView(near_m=p.view_near_m, far_m=p.view_far_m, hfov_deg=p.view_hfov_deg)
-            return view.means(variance, paths, space.blocked, spec)
+            return self.view.means(variance, paths, space.blocked, spec)
         return [mean_along(variance, b, spec) for b in paths]
 
     def _far_scores(self, masses: list[float], paths, seed: int) -> list[float]:
