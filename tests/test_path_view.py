@@ -61,3 +61,27 @@ def test_view_scores_prefer_the_branch_that_looks_at_uncertain_floor_over_one_th
     assert by_view[0] > by_view[1] > 0.0
     assert view_policy.params.view_near_m == pytest.approx(1.25, abs=0.05)
     assert view_policy.params.view_far_m == config.mapping.proj_max_depth
+
+
+def test_gain_scores_rank_by_all_the_variance_in_view_where_view_scores_rank_by_its_mean():
+    """North of the agent a strip of very uncertain floor ends at a wall 2.5 m away; south lies a
+    large area of less uncertain floor. The mean over the view prefers the strip, the variance the
+    view takes in (`branch_score=gain`, in m^2) the large area."""
+    occupancy = np.zeros(SPEC.shape, np.float32)
+    occupancy[150, :] = 1.0  # a wall at y = 7.5 m
+    space = GridPlanningSpace(occupancy, SPEC.origin_xy, SPEC.resolution, 0.18)
+    variance = np.zeros(SPEC.shape, np.float32)
+    variance[100:150, :] = 0.1  # y 5-7.5 m
+    variance[:100, :] = 0.08  # y 0-5 m
+    north, south = np.array([[5.0, 5.0], [5.0, 5.5]]), np.array([[5.0, 5.0], [5.0, 4.5]])
+
+    def scores(kind):
+        policy = UpenExplore(UpenParams.from_config(load_config("explore", [f"policy.branch_score={kind}"])), 0.18)
+        return policy._scores(variance, [north, south], space, SPEC, seed=0)
+
+    by_mean, by_gain = scores("view"), scores("gain")
+    assert by_mean[0] == pytest.approx(0.1) and by_mean[1] == pytest.approx(0.08)
+    assert by_gain[1] > by_gain[0]
+    # In m^2: the floor in view times its variance (the view from one pose 1.25-3 m deep, 90 deg wide:
+    # about 7 m^2 of floor, less the cells its rays miss).
+    assert 0.08 * 4.0 < by_gain[1] < 0.08 * 7.5

@@ -367,3 +367,33 @@ def test_the_rescue_prefers_a_frontier_onto_the_unknown_rest_over_a_pocket_behin
     assert np.hypot(*(nearest.stg - [1.2, 0.0])) < 0.3  # nearest-first: the pocket
     opening = OpeningFrontiers().plan(view, pose, None, 0)
     assert np.abs(opening.stg).max() == pytest.approx(3.0, abs=0.1)  # the square's edge
+
+
+@pytest.mark.parametrize("gap_m, through_gap", [(0.2, False), (0.6, True)])
+def test_the_rescue_goes_to_a_frontier_only_where_the_robot_fits_into_the_unknown_beyond(gap_m, through_gap):
+    """A wall 1.5 m ahead, seen through its gap onto the unknown wing behind it, with an unseen strip
+    in front of it (a ragged wall cut from a scan). Through a gap narrower than the robot (0.36 m) the
+    wing is not a way on: the rescue goes to the square's own edge, 3 m away; through a doorway
+    it goes to the doorway."""
+    mapper = Mapper(small_config())
+    spec = mapper.spec
+    classes = free_square(mapper, 3.0, write=False)
+
+    def rows(y0, y1):
+        return slice(spec.world_to_cell([0.0, y0])[0], spec.world_to_cell([0.0, y1])[0])
+
+    def cols(x0, x1=None):
+        return slice(spec.world_to_cell([x0, 0.0])[1], None if x1 is None else spec.world_to_cell([x1, 0.0])[1])
+
+    wall = rows(-3.0, 3.0)
+    classes[wall, cols(1.5, 1.6)] = 0  # the unseen strip in front of the wall
+    classes[wall, cols(1.6, 1.9)] = OCCUPIED
+    classes[rows(-gap_m / 2, gap_m / 2), cols(1.6, 1.9)] = 0  # the gap
+    classes[:, cols(1.9)] = 0  # the wing behind the wall
+    write_classes(mapper, classes)
+    view, pose = mapper.view(whole(mapper)), np.zeros(3)
+    goal = OpeningFrontiers().plan(view, pose, None, 0).stg
+    if through_gap:
+        assert np.hypot(*(goal - [1.45, 0.0])) < 0.2
+    else:
+        assert np.hypot(*goal) > 2.8  # the square's edge, not the strip

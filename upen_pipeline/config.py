@@ -199,7 +199,9 @@ class PolicyConfig(_Section):
     explore_variance_of: Literal["free", "occupied"] = "free"
     # What a local branch's mean variance is taken over: the cells it passes (the paper's Eq. 1) or
     # the floor the camera sees while driving it ("view"; the camera never sees the cells it drives on).
-    branch_score: Literal["path", "view"] = "view"
+    # "gain": the sum over that floor in m^2 (all the variance the view takes in), not its mean; the
+    # gate is then `min_uncertainty` m^2. It covered as much embedded and less on floors cut from scans.
+    branch_score: Literal["path", "view", "gain"] = "view"
     stg_distance: float = Field(2.5, gt=0.0)
     success_radius: float = Field(0.2, gt=0.0)
     # Point-goal: STOP this near the goal by the pose estimate. "auto": 0.75 x success_radius with exact

@@ -96,11 +96,13 @@ class FrontierPolicy(Policy):
                 spec: GridSpec) -> Plan | None:
         """Nearest reachable frontier on the grid `spec` (a window of the map) that the arrays cover."""
         clusters = frontier_clusters(classes, self.config.min_cluster_cells)
-        clusters = self._worth_visiting(clusters, classes, spec)
         if not clusters:
             return None
         agent_rc = np.clip(spec.world_to_cell(pose[:2]), 0, np.array(classes.shape) - 1)
         traversable = free_space(occupied, self.robot_radius / spec.resolution, [agent_rc])
+        clusters = self._worth_visiting(clusters, classes, traversable, spec)
+        if not clusters:
+            return None
         # Frontier cells sit on free cells that the inflation may have removed: reach them from a neighbour.
         geodesic = geodesic_distance(traversable, agent_rc, spec.resolution)
         distance = ndimage.grey_erosion(geodesic, size=(5, 5))
@@ -110,9 +112,10 @@ class FrontierPolicy(Policy):
         return Plan(stg=goal, path=np.array([pose[:2], goal]), candidates=[], scores=[], reason="frontier",
                     give_up=lambda: self.mark_unreachable(goal), source=self)
 
-    def _worth_visiting(self, clusters: list[np.ndarray], classes: np.ndarray,
+    def _worth_visiting(self, clusters: list[np.ndarray], classes: np.ndarray, traversable: np.ndarray,
                         spec: GridSpec) -> list[np.ndarray]:
-        """The clusters the search chooses among: all of them (a subclass may prefer some)."""
+        """The frontier cells the search chooses among: all of them (a subclass may prefer some);
+        `traversable`: where the robot fits, unknown cells included."""
         return clusters
 
     def _choose(self, clusters, distance: np.ndarray, spec: GridSpec) -> np.ndarray | None:

@@ -38,6 +38,11 @@ class PathView:
         return [float(flat[m].mean()) if m.any() else 0.0
                 for m in self._seen_masks(paths, blocking, spec)]
 
+    def sums(self, values: np.ndarray, paths: list, blocking: np.ndarray, spec: GridSpec) -> list[float]:
+        """Per path, the sum of `values` (h, w) over the cells in view from it, each cell once."""
+        flat = values.ravel()
+        return [float(flat[m].sum()) for m in self._seen_masks(paths, blocking, spec)]
+
     def _seen_masks(self, paths: list, blocking: np.ndarray, spec: GridSpec) -> list[np.ndarray]:
         """Per path, a flat bool mask of the cells in view. Branches of one tree share their trunk:
         each distinct pose is cast once."""

@@ -4,7 +4,8 @@ The predicted maps can hide floor: members that agree a wing is outside the buil
 variance and no frontier, and it blocks planning, so neither UPEN nor FBE on the fused map is drawn
 there, while the robot keeps moving (no progress stall). The rescue watches the observed area alone:
 when it grew by less than `min_area_m2` over `window` steps, every replan goes to the nearest frontier
-of the observed map (which no prediction can hide) that opens onto a large unknown region, until the
+of the observed map (which no prediction can hide) from which the robot can drive into a large unknown
+region, until the
 observed area has grown by `area_m2`; then the method's own policy decides again. Plans it makes are
 recorded as `rescue: frontier`.
 
@@ -30,23 +31,37 @@ CROSS = ((1, 0), (-1, 0), (0, 1), (0, -1))
 
 
 class OpeningFrontiers(FrontierPolicy):
-    """Frontiers of the observed map that open onto an unknown region of at least `MIN_OPENING_M2`
-    (all of them when none does). A stalled explorer is surrounded by frontiers it cannot resolve:
-    unknown pockets behind and under furniture, enclosed by observed floor, which the nearest-first
-    search would visit one after another; a doorway opens onto the unknown rest of the building."""
+    """Frontier cells of the observed map from which the robot can drive into an unknown region of at
+    least `MIN_OPENING_M2`, and no others: with none under the usual margin the rescue searches with
+    the tight one, and with none there either it ends (the method's policy decides). A stalled explorer is surrounded by
+    frontiers it cannot resolve: unknown pockets behind and under furniture, enclosed by observed
+    floor, which the nearest-first search would visit one after another; a doorway opens onto the
+    unknown rest of the building.
 
-    def _worth_visiting(self, clusters: list[np.ndarray], classes: np.ndarray,
+    The region is measured where the robot fits (unknown cells farther than the robot's margin from
+    every observed obstacle), and the frontier cell must be such a place too. Counted over every
+    unknown cell, a gap between the fragments of a ragged wall joined a frontier to the whole unseen
+    wing behind the wall: on a floor cut from a scan the rescue sent the robot to four such gaps
+    beside it, one after another, while the doorway into that wing was 5 m away (a stall of 357
+    steps with 47 m^2 left)."""
+
+    def _worth_visiting(self, clusters: list[np.ndarray], classes: np.ndarray, traversable: np.ndarray,
                         spec: GridSpec) -> list[np.ndarray]:
         if not clusters:
             return clusters
-        labels, area = unknown_regions(classes, spec)
+        labels, area = unknown_regions(classes, spec, where=traversable)
+        wide_region = area >= MIN_OPENING_M2
         shape = np.array(classes.shape) - 1
-        opens = []
+        opening = []
         for cells in clusters:
-            beside = np.concatenate([np.clip(cells + step, 0, shape) for step in CROSS])
-            opens.append(area[np.unique(labels[beside[:, 0], beside[:, 1]])].sum())
-        wide = [c for c, opening in zip(clusters, opens, strict=True) if opening >= MIN_OPENING_M2]
-        return wide or clusters
+            opens = np.zeros(len(cells), dtype=bool)
+            for step in CROSS:
+                beside = np.clip(cells + step, 0, shape)
+                opens |= wide_region[labels[beside[:, 0], beside[:, 1]]]
+            opens &= traversable[cells[:, 0], cells[:, 1]]
+            if opens.any():
+                opening.append(cells[opens])
+        return opening
 
 
 @dataclass(frozen=True)

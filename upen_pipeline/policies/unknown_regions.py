@@ -16,10 +16,13 @@ from upen_pipeline.map_classes import UNKNOWN
 MIN_OPENING_M2 = 4.0  # unknown at least this large: a room or a corridor, not a pocket
 
 
-def unknown_regions(classes: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, np.ndarray]:
+def unknown_regions(classes: np.ndarray, spec: GridSpec,
+                    where: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(labels, area_m2): the 4-connected unknown regions of the labels `classes` (a pocket leaks
-    through no corner), and each label's area (label 0, every known cell, has area 0)."""
-    labels, _ = ndimage.label(classes == UNKNOWN)
+    through no corner), only over the cells of `where` when given (e.g. where the robot fits), and
+    each label's area (label 0, every other cell, has area 0)."""
+    unknown = classes == UNKNOWN
+    labels, _ = ndimage.label(unknown if where is None else unknown & where)
     area = np.bincount(labels.ravel()) * spec.cell_area
     area[0] = 0.0
     return labels, area

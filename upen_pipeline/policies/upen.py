@@ -3,7 +3,9 @@
 Exploration: candidates are goal-free branches of bounded length from the agent; the chosen one has
 the highest MEAN epistemic uncertainty (variance across ensemble members) over the floor the camera
 sees while driving it (`path_view.py`, `branch_score` "view"), or over the cells it passes through
-("path": paper Eq. 1; the authors' code sums it, which favours long branches). The camera never sees
+("path": paper Eq. 1; the authors' code sums it, which favours long branches). "gain" sums the
+variance over the floor in view instead (an information gain in m^2: large uncertain areas over
+small very uncertain ones). The camera never sees
 the floor it stands on, so Eq. 1 scores a branch by cells driving it cannot reveal.
 
 Point-goal: candidates are independent solves to the goal; for each candidate and member i,
@@ -69,7 +71,7 @@ class UpenParams:
     view_far_m: float = 3.0  # the floor farther than this is not mapped
     view_hfov_deg: float = 90.0
     # Local branches scored over the cells they pass ("path", paper Eq. 1) or over the cells the
-    # camera sees of the floor while driving them ("view", `path_view.py`).
+    # camera sees of the floor while driving them ("view", `path_view.py`; "gain": the sum there, m^2).
     branch_score: str = "view"
 
     @classmethod
@@ -281,6 +283,8 @@ class UpenExplore(_UpenPolicy):
             return _random_scores(len(paths), seed)
         if p.branch_score == "view":
             return self.view.means(variance, paths, space.blocked, spec)
+        if p.branch_score == "gain":  # the variance the view takes in, in m^2 (expected information gain)
+            return [s * spec.cell_area for s in self.view.sums(variance, paths, space.blocked, spec)]
         return [mean_along(variance, b, spec) for b in paths]
 
     def _far_scores(self, masses: list[float], paths, seed: int) -> list[float]:
