@@ -76,7 +76,8 @@ def test_gain_scores_rank_by_all_the_variance_in_view_where_view_scores_rank_by_
     north, south = np.array([[5.0, 5.0], [5.0, 5.5]]), np.array([[5.0, 5.0], [5.0, 4.5]])
 
     def scores(kind):
-        policy = UpenExplore(UpenParams.from_config(load_config("explore", [f"policy.branch_score={kind}"])), 0.18)
+        config = load_config("explore", [f"policy.branch_score={kind}"])
+        policy = UpenExplore(UpenParams.from_config(config), 0.18)
         return policy._scores(variance, [north, south], space, SPEC, seed=0)
 
     by_mean, by_gain = scores("view"), scores("gain")

@@ -370,7 +370,8 @@ def test_the_rescue_prefers_a_frontier_onto_the_unknown_rest_over_a_pocket_behin
 
 
 @pytest.mark.parametrize("gap_m, through_gap", [(0.2, False), (0.6, True)])
-def test_the_rescue_goes_to_a_frontier_only_where_the_robot_fits_into_the_unknown_beyond(gap_m, through_gap):
+def test_the_rescue_goes_to_a_frontier_only_where_the_robot_fits_into_the_unknown_beyond(
+        gap_m, through_gap):
     """A wall 1.5 m ahead, seen through its gap onto the unknown wing behind it, with an unseen strip
     in front of it (a ragged wall cut from a scan). Through a gap narrower than the robot (0.36 m) the
     wing is not a way on: the rescue goes to the square's own edge, 3 m away; through a doorway
@@ -383,7 +384,8 @@ def test_the_rescue_goes_to_a_frontier_only_where_the_robot_fits_into_the_unknow
         return slice(spec.world_to_cell([0.0, y0])[0], spec.world_to_cell([0.0, y1])[0])
 
     def cols(x0, x1=None):
-        return slice(spec.world_to_cell([x0, 0.0])[1], None if x1 is None else spec.world_to_cell([x1, 0.0])[1])
+        stop = None if x1 is None else spec.world_to_cell([x1, 0.0])[1]
+        return slice(spec.world_to_cell([x0, 0.0])[1], stop)
 
     wall = rows(-3.0, 3.0)
     classes[wall, cols(1.5, 1.6)] = 0  # the unseen strip in front of the wall

@@ -33,10 +33,10 @@ CROSS = ((1, 0), (-1, 0), (0, 1), (0, -1))
 class OpeningFrontiers(FrontierPolicy):
     """Frontier cells of the observed map from which the robot can drive into an unknown region of at
     least `MIN_OPENING_M2`, and no others: with none under the usual margin the rescue searches with
-    the tight one, and with none there either it ends (the method's policy decides). A stalled explorer is surrounded by
-    frontiers it cannot resolve: unknown pockets behind and under furniture, enclosed by observed
-    floor, which the nearest-first search would visit one after another; a doorway opens onto the
-    unknown rest of the building.
+    the tight one, and with none there either it ends (the method's policy decides). A stalled
+    explorer is surrounded by frontiers it cannot resolve: unknown pockets behind and under
+    furniture, enclosed by observed floor, which the nearest-first search would visit one after
+    another; a doorway opens onto the unknown rest of the building.
 
     The region is measured where the robot fits (unknown cells farther than the robot's margin from
     every observed obstacle), and the frontier cell must be such a place too. Counted over every
