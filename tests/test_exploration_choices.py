@@ -137,7 +137,7 @@ def test_a_far_place_on_the_way_to_where_the_agent_got_stuck_is_not_chosen_again
 
 def test_unknown_regions_tell_a_pocket_from_the_unseen_rest_of_a_building():
     from upen_pipeline.geometry import GridSpec
-    from upen_pipeline.policies.unknown_regions import in_open_unknown, unknown_regions
+    from upen_pipeline.policies.unknown_regions import unknown_regions
 
     spec = GridSpec((0.0, 0.0), RES, (100, 100))
     classes = np.full((100, 100), FREE, np.uint8)
@@ -148,6 +148,12 @@ def test_unknown_regions_tell_a_pocket_from_the_unseen_rest_of_a_building():
     assert labels[15, 15] != labels[25, 25]  # 4-connected: no leak through a corner
     assert area[labels[15, 15]] == pytest.approx(0.25) and area[labels[70, 70]] == pytest.approx(7.5)
     assert area[0] == 0.0
-    open_unknown = in_open_unknown(classes, spec)
-    assert open_unknown[50:, 40:].all() and open_unknown.sum() == 50 * 60  # nothing else, no known cell
+    seam = np.zeros(classes.shape, dtype=bool)
+    seam[30:50, 25] = seam[49, 25:41] = True  # a one-cell seam from the second pocket into the rest
+    classes[seam] = UNKNOWN
+    labels, area = unknown_regions(classes, spec)
+    assert labels[25, 25] == labels[70, 70]  # joined through the seam
+    labels, area = unknown_regions(classes, spec, where=~seam)  # where a robot fits: not in the seam
+    assert labels[25, 25] != labels[70, 70] and labels[seam].max() == 0
+    assert area[labels[70, 70]] == pytest.approx(7.5)
 

@@ -26,9 +26,3 @@ def unknown_regions(classes: np.ndarray, spec: GridSpec,
     area = np.bincount(labels.ravel()) * spec.cell_area
     area[0] = 0.0
     return labels, area
-
-
-def in_open_unknown(classes: np.ndarray, spec: GridSpec, min_m2: float = MIN_OPENING_M2) -> np.ndarray:
-    """(h, w) bool: unknown cells of a region of at least `min_m2`."""
-    labels, area = unknown_regions(classes, spec)
-    return (area >= min_m2)[labels]
