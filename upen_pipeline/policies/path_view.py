@@ -34,14 +34,15 @@ class PathView:
 
     def means(self, values: np.ndarray, paths: list, blocking: np.ndarray, spec: GridSpec) -> list[float]:
         """Per path, the mean of `values` (h, w) over the cells in view from it (0 when none is)."""
-        flat = values.ravel()
-        return [float(flat[m].mean()) if m.any() else 0.0
-                for m in self._seen_masks(paths, blocking, spec)]
+        return self._over_view(np.mean, values, paths, blocking, spec)
 
     def sums(self, values: np.ndarray, paths: list, blocking: np.ndarray, spec: GridSpec) -> list[float]:
         """Per path, the sum of `values` (h, w) over the cells in view from it, each cell once."""
+        return self._over_view(np.sum, values, paths, blocking, spec)
+
+    def _over_view(self, reduce, values, paths, blocking, spec) -> list[float]:
         flat = values.ravel()
-        return [float(flat[m].sum()) for m in self._seen_masks(paths, blocking, spec)]
+        return [float(reduce(flat[m])) if m.any() else 0.0 for m in self._seen_masks(paths, blocking, spec)]
 
     def _seen_masks(self, paths: list, blocking: np.ndarray, spec: GridSpec) -> list[np.ndarray]:
         """Per path, a flat bool mask of the cells in view. Branches of one tree share their trunk:

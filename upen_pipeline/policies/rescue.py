@@ -5,9 +5,8 @@ variance and no frontier, and it blocks planning, so neither UPEN nor FBE on the
 there, while the robot keeps moving (no progress stall). The rescue watches the observed area alone:
 when it grew by less than `min_area_m2` over `window` steps, every replan goes to the nearest frontier
 of the observed map (which no prediction can hide) from which the robot can drive into a large unknown
-region, until the
-observed area has grown by `area_m2`; then the method's own policy decides again. Plans it makes are
-recorded as `rescue: frontier`.
+region, until the observed area has grown by `area_m2`; then the method's own policy decides again.
+Plans it makes are recorded as `rescue: frontier`.
 
 When no such frontier can be reached under the usual margin, the rescue looks again at once with the
 tight one (`policies/tight_passage.py`): a stalled explorer is most often shut out of a wing by a gap
@@ -47,8 +46,6 @@ class OpeningFrontiers(FrontierPolicy):
 
     def _worth_visiting(self, clusters: list[np.ndarray], classes: np.ndarray, traversable: np.ndarray,
                         spec: GridSpec) -> list[np.ndarray]:
-        if not clusters:
-            return clusters
         labels, area = unknown_regions(classes, spec, where=traversable)
         wide_region = area >= MIN_OPENING_M2
         shape = np.array(classes.shape) - 1

@@ -5,8 +5,8 @@ the highest MEAN epistemic uncertainty (variance across ensemble members) over t
 sees while driving it (`path_view.py`, `branch_score` "view"), or over the cells it passes through
 ("path": paper Eq. 1; the authors' code sums it, which favours long branches). "gain" sums the
 variance over the floor in view instead (an information gain in m^2: large uncertain areas over
-small very uncertain ones). The camera never sees
-the floor it stands on, so Eq. 1 scores a branch by cells driving it cannot reveal.
+small very uncertain ones). The camera never sees the floor it stands on, so Eq. 1 scores a branch
+by cells driving it cannot reveal.
 
 Point-goal: candidates are independent solves to the goal; for each candidate and member i,
 p_i = max P_i(occupied) over the path's cells; with mu, sigma over members and d the path length
