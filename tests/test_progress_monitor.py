@@ -11,17 +11,18 @@ from planners import GridPlanningSpace, point_at_distance
 from upen_pipeline.actions import Action
 from upen_pipeline.agent import StepTimer
 from upen_pipeline.config import Config
-from upen_pipeline.eval.episode import longest_stall, longest_stall_span
+from upen_pipeline.eval.episode import floor_in_reach, longest_stall, longest_stall_span
 from upen_pipeline.geometry import GridSpec
 from upen_pipeline.map_classes import FREE, OCCUPIED
 from upen_pipeline.mapping.mapper import Mapper
 from upen_pipeline.mapping.view import MapView
 from upen_pipeline.policies.frontier import FrontierPolicy
 from upen_pipeline.policies.navigator import Navigator
-from upen_pipeline.policies.progress import ProgressConfig, ProgressMonitor, UnreachablePlaces
+from upen_pipeline.policies.progress import GoalPursuit, ProgressConfig, ProgressMonitor, UnreachablePlaces
 from upen_pipeline.policies.registry import make_policy
 from upen_pipeline.policies.rescue import CoverageRescue, OpeningFrontiers, RescueConfig
 from upen_pipeline.policies.upen import UpenExplore, UpenParams, UpenPointNav, grid_space
+from upen_pipeline.sim.geodesic import navigable_components, navigable_mask
 
 SMALL = ProgressConfig(window=10, min_motion_m=0.5, min_area_m2=0.5, max_bumps=3)
 
@@ -76,6 +77,23 @@ def test_unreachable_places_allow_only_points_farther_than_the_radius():
     assert len(places) == 0
 
 
+def test_a_goal_chosen_again_and_again_without_getting_nearer_is_given_up():
+    pursuit = GoalPursuit(max_misses=2, min_approach_m=0.5)
+    goal = (3.0, 0.0)
+    # Swinging about 1.8-2.2 m from it: chosen at three replans, given up at the third.
+    assert [pursuit.chosen(goal, p) for p in [(1.0, 0.0), (1.2, 0.0), (0.8, 0.0)]] == [False, False, True]
+    assert pursuit.given_up == 1 and pursuit.goal is None
+    # Getting 0.5 m nearer at each replan is pursuit, however many replans it takes.
+    assert not any(pursuit.chosen(goal, (0.6 * k, 0.0)) for k in range(5))
+    # A frontier cell 0.4 m along counts as the same goal; 1 m away it is a new one.
+    pursuit.reset()
+    assert [pursuit.chosen(g, (0.0, 0.0)) for g in [goal, (3.0, 0.4), (3.0, 1.4), (3.0, 1.0)]] == [
+        False, False, False, False]
+    assert pursuit.chosen((3.0, 1.2), (0.0, 0.0))  # the third choice of (3, 1.4) or so
+    off = GoalPursuit(max_misses=0, min_approach_m=0.5)
+    assert not any(off.chosen(goal, (1.0, 0.0)) for _ in range(10))
+
+
 def test_longest_stall_is_the_longest_run_growing_less_than_half_a_square_metre():
     #        step: 0   1   2    3    4    5    6    7    8
     covered = [0.0, 3.0, 3.1, 3.2, 3.3, 3.45, 6.0, 6.1, 9.0]
@@ -85,6 +103,23 @@ def test_longest_stall_is_the_longest_run_growing_less_than_half_a_square_metre(
     assert longest_stall([0.0, 5.0, 4.8, 5.1]) == 2  # a rebuilt map's dip is not growth
     assert longest_stall_span(covered) == (4, 5)  # the stall ends at step 5, with 3.45 m^2 covered
     assert longest_stall_span([0.0]) == (0, 0)
+
+
+def test_floor_in_reach_ends_the_sensor_range_beyond_a_gap_narrower_than_the_robot():
+    # A 2 m room, a gap of 0.1 m in its east wall, and behind it a corridor 6 m long and 1 m wide.
+    free = np.zeros((60, 200), dtype=bool)
+    free[10:50, 10:50] = True  # the room (cells of 0.05 m)
+    free[28:30, 50:52] = True  # the gap: two cells
+    free[20:40, 52:172] = True  # the corridor, x from 2.6 to 8.6 m
+    labels, _ = navigable_components(navigable_mask(np.where(free, FREE, OCCUPIED), 0.05))
+    start_area = labels == labels[30, 30]
+    assert not start_area[30, 100]  # the robot cannot drive into the corridor
+    in_reach = floor_in_reach(free, start_area, 0.05, 3.0)
+    assert in_reach[10:50, 10:50].all()  # the room
+    corridor = in_reach[20:40, 52:172]
+    assert corridor[:, :50].any(axis=0).all()  # seen through the gap: its first 2.5 m
+    assert not corridor[:, 70:].any()  # beyond 3 m of free path from the room: never in view
+    assert in_reach.sum() < free.sum()  # 8-connected free floor counts all of the corridor
 
 
 # -- UPEN: goals the agent got stuck at are not chosen again --------------------------------------
@@ -218,9 +253,9 @@ def test_bumps_and_observed_obstacles_block_every_planner_whatever_the_predictio
 
 
 # -- the navigator -------------------------------------------------------------------------------
-def stuck_navigator(task: str, method: str, goal=None, steps: int = 41):
+def stuck_navigator(task: str, method: str, goal=None, steps: int = 41, *settings):
     """A navigator whose robot never moves and whose map never grows, acted `steps` times."""
-    config = small_config(f"policy.method={method}")
+    config = small_config(f"policy.method={method}", *settings)
     mapper = Mapper(config)
     free_square(mapper, 2.0)
     navigator = Navigator(config, task, make_policy(config, task), mapper.spec)
@@ -244,9 +279,23 @@ def test_a_stuck_explorer_gives_up_its_goal_and_replans_at_once():
     assert np.linalg.norm(stgs[-1] - stgs[-2]) >= 0.5  # a new goal, far from the one given up
 
 
+def test_a_goal_the_robot_never_gets_nearer_is_given_up_at_its_third_choice():
+    # The window monitor off, so that only the pursuit can notice; replans every 30 steps.
+    navigator, stgs = stuck_navigator("explore", "fbe-observed", None, 62, "policy.progress_window=0")
+    assert navigator.stats()["goals_not_approached"] == 1
+    assert navigator.stats()["plan_modes"] == {"frontier": 2, "no approach: frontier": 1}
+    assert np.allclose(stgs[0], stgs[59]) and np.linalg.norm(stgs[61] - stgs[0]) >= 0.5
+    frontier = navigator.policy.escape
+    assert not frontier.blacklist.allows(stgs[0][None])[0]
+    navigator, _ = stuck_navigator("explore", "fbe-observed", None, 62, "policy.progress_window=0",
+                                   "policy.progress_goal_replans=0")
+    assert navigator.stats()["goals_not_approached"] == 0
+
+
 @pytest.mark.parametrize("goal, marked", [((1.0, 0.0), 0), ((3.5, 0.0), 1)])
 def test_a_stuck_point_goal_agent_keeps_its_goal_and_replans(goal, marked):
-    navigator, stgs = stuck_navigator("pointnav", "upen", goal=np.array(goal), steps=41)
+    no_pursuit = "policy.progress_goal_replans=0"  # the window monitor alone
+    navigator, stgs = stuck_navigator("pointnav", "upen", np.array(goal), 41, no_pursuit)
     assert navigator.stats()["stalls_detected"] == 1
     assert any(k.startswith("progress: ") for k in navigator.stats()["plan_modes"])
     assert np.allclose(navigator.goal, goal) and navigator.plan is not None
@@ -367,6 +416,24 @@ def test_the_rescue_prefers_a_frontier_onto_the_unknown_rest_over_a_pocket_behin
     assert np.hypot(*(nearest.stg - [1.2, 0.0])) < 0.3  # nearest-first: the pocket
     opening = OpeningFrontiers().plan(view, pose, None, 0)
     assert np.abs(opening.stg).max() == pytest.approx(3.0, abs=0.1)  # the square's edge
+
+
+def test_the_rescue_does_not_go_back_to_a_frontier_it_gave_up_fbe_does():
+    mapper = Mapper(small_config())
+    free_square(mapper, 1.0)
+    view, pose = mapper.view(whole(mapper)), np.zeros(3)
+    fbe, rescue = FrontierPolicy(), OpeningFrontiers()
+    given_up = []
+    while (plan := rescue.plan(view, pose, None, 0)) is not None:  # the square's edge, bit by bit
+        rescue.mark_unreachable(plan.stg)
+        given_up.append(plan.stg)
+        assert len(given_up) < 100
+    assert len(given_up) >= 4  # it went round the edge, then ended: the method's policy decides
+    for stg in given_up:
+        fbe.mark_unreachable(stg)
+    assert fbe.plan(view, pose, None, 0) is not None  # FBE forgets and goes on: it never idles
+    rescue.reset()  # a new rescue: the map has grown since
+    assert rescue.plan(view, pose, None, 0) is not None
 
 
 @pytest.mark.parametrize("gap_m, through_gap", [(0.2, False), (0.6, True)])

@@ -223,6 +223,10 @@ class PolicyConfig(_Section):
     progress_min_motion_m: float = Field(0.5, ge=0.0)
     progress_min_area_m2: float = Field(0.5, ge=0.0)
     progress_max_bumps: int = Field(6, ge=1)
+    # A goal replanned to `progress_goal_replans` times in a row (the scheduled replans choose it again)
+    # while the robot got no `progress_min_motion_m` nearer it is given up too: the robot moves, so the
+    # monitor sees progress, but it swings about without getting there. 0 turns it off.
+    progress_goal_replans: int = Field(2, ge=0)
     # Coverage rescue (policies/rescue.py, exploration): when the observed area grew by less than
     # `rescue_min_area_m2` over `rescue_window` steps (half the 300 steps that count as a stall in the
     # evaluation), replans go to the observed map's frontiers until it has grown by `rescue_area_m2`.

@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import skfmm
 from scipy import ndimage
 
 from upen_pipeline.actions import Action
@@ -26,7 +27,8 @@ from upen_pipeline.sim.episodes import Episode
 
 
 def reachable_free(truth: GroundTruth) -> np.ndarray:
-    """GT free cells connected to the start: the navigable-and-visible area coverage % refers to."""
+    """GT free cells 8-connected to the start: the area coverage % refers to. More than the robot can
+    map where gaps narrower than it lead on (see `floor_in_reach`)."""
     free = truth.gt_map == FREE
     labels, _ = ndimage.label(free, structure=np.ones((3, 3)))
     rc = truth.spec.world_to_cell(truth.start_pose[:2])
@@ -35,6 +37,30 @@ def reachable_free(truth: GroundTruth) -> np.ndarray:
         nearest = ndimage.distance_transform_edt(labels == 0, return_indices=True)[1]
         r, c = nearest[0][r, c], nearest[1][r, c]
     return labels == labels[r, c]
+
+
+def floor_in_reach(free: np.ndarray, start_area: np.ndarray, resolution: float, sight_m: float) -> np.ndarray:
+    """Free cells within `sight_m` through free space of `start_area` (the navigable cells the robot
+    can drive to from its start): the floor it can map. A line of sight is a free path, so nothing
+    farther along free space can come into view; floor behind a gap narrower than the robot, deeper
+    than the sensor reaches, cannot."""
+    free = np.asarray(free, dtype=bool)
+    start_area = np.asarray(start_area, dtype=bool) & free
+    if not start_area.any():
+        return start_area
+    if not (free & ~start_area).any():
+        return start_area  # no edge to measure from: all free floor is drivable
+    distance = skfmm.distance(np.ma.MaskedArray(np.where(start_area, -1.0, 1.0), ~free), dx=resolution)
+    return free & ~np.ma.getmaskarray(distance) & (np.asarray(distance) <= sight_m)
+
+
+def floor_in_reach_of(truth: GroundTruth, sight_m: float) -> np.ndarray:
+    """`floor_in_reach` of the navigable area the episode starts in (8-connected free floor where the
+    start is not navigable)."""
+    start_area = truth.navigable.component_mask(truth.start_pose[:2])
+    if not start_area.any():
+        return reachable_free(truth)
+    return floor_in_reach(truth.gt_map == FREE, start_area, truth.spec.resolution, sight_m)
 
 
 def map_snapshot(agent: Agent, truth: GroundTruth, reference: np.ndarray) -> dict:
@@ -61,6 +87,8 @@ def map_snapshot(agent: Agent, truth: GroundTruth, reference: np.ndarray) -> dic
 
 
 STALL_GROWTH_M2 = 0.5  # coverage growth below this over a run of steps: the run is a stall
+# The project's criterion of a stall that matters: this many steps while this much floor in reach is left.
+STALL_STEPS, STALL_LEFT_M2 = 300, 10.0
 
 
 def longest_stall_span(covered_m2, min_growth_m2: float = STALL_GROWTH_M2) -> tuple[int, int]:
@@ -145,12 +173,28 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
     # it ended (coverage counts every observed cell, so this is a lower bound on what was left).
     reachable_m2 = float(record.reference.sum() * truth.spec.cell_area)
     result["uncovered_reachable_after_stall_m2"] = max(reachable_m2 - covered[stall_end], 0.0)
+    result["uncovered_in_reach_after_stall_m2"] = uncovered_in_reach(agent, truth, config, covered, stall_end)
+    if task == "explore":  # a point goal needs no coverage: its stalls show as `longest_stall_steps`
+        left_m2 = result["uncovered_in_reach_after_stall_m2"]
+        result["stalled_with_floor_left"] = float(result["longest_stall_steps"] > STALL_STEPS
+                                                  and left_m2 > STALL_LEFT_M2)
     result["wall_time_s"] = time.perf_counter() - started
     result["ms_per_step"] = 1e3 * result["wall_time_s"] / max(truth.steps, 1)
     result.update({f"final_{k}": v for k, v in final.items()})
     if task == "pointnav":
         result.update(_pointnav_result(config, episode, truth, stopped))
     return result
+
+
+def uncovered_in_reach(agent: Agent, truth: GroundTruth, config: Config, covered: list[float],
+                       stall_end: int) -> float:
+    """The floor in reach of the robot (`floor_in_reach_of`) still unobserved when the longest stall
+    ended, in m^2: what it leaves unobserved at the end, plus all it observed after the stall (an upper
+    bound: the map at the stall's end is gone, and what came after may lie elsewhere)."""
+    in_reach = floor_in_reach_of(truth, config.mapping.proj_max_depth)
+    seen = resample_to(agent.mapper.observed.observed, agent.spec, truth.spec, truth.start_pose, fill=0) > 0
+    left = float((in_reach & ~seen).sum() * truth.spec.cell_area)
+    return left + max(covered[-1] - covered[stall_end], 0.0)
 
 
 def _episode_result(config: Config, task: str, episode: Episode, agent: Agent, truth: GroundTruth,

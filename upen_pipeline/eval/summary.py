@@ -14,7 +14,8 @@ import numpy as np
 from scipy import stats
 
 EXPLORE_COLUMNS = ("final_coverage_m2", "final_coverage_percent", "final_map_accuracy_m2", "final_iou_mean",
-                   "ate", "collisions_per_100_steps", "longest_stall_steps", "ms_per_step")
+                   "ate", "collisions_per_100_steps", "longest_stall_steps", "stalled_with_floor_left",
+                   "ms_per_step")
 POINTNAV_COLUMNS = ("success", "spl", "soft_spl", "distance_to_goal", "ate", "collisions_per_100_steps",
                     "longest_stall_steps", "ms_per_step")
 MIN_EPISODES_FOR_CI = 3  # with 2 episodes a t-interval is wider than any metric's range: show n instead
@@ -32,7 +33,7 @@ RANGE_BY_NAME = {"success": _UNIT, "spl": _UNIT, "soft_spl": _UNIT, "called_stop
                  "stalls_detected": _NON_NEGATIVE, "rescues": _NON_NEGATIVE, "wedge_probes": _NON_NEGATIVE,
                  "retraces": _NON_NEGATIVE, "lattice_threads": _NON_NEGATIVE,
                  "lattice_rethreads": _NON_NEGATIVE, "longer_searches": _NON_NEGATIVE,
-                 "final_approaches": _NON_NEGATIVE}
+                 "final_approaches": _NON_NEGATIVE, "stalled_with_floor_left": _UNIT}
 RANGE_BY_SUFFIX = (("_percent", _PERCENT), ("_share", _UNIT), ("_fraction", _UNIT), ("_unobserved", _UNIT),
                    ("_m2", _NON_NEGATIVE), ("_s", _NON_NEGATIVE), ("_per_step", _NON_NEGATIVE),
                    ("_error_deg", (0.0, 180.0)), ("_distance", _NON_NEGATIVE), ("_to_goal", _NON_NEGATIVE),

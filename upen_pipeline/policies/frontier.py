@@ -48,6 +48,7 @@ def frontier_clusters(classes: np.ndarray, min_cells: int) -> list[np.ndarray]:
 
 class FrontierPolicy(Policy):
     name = "frontier"
+    forgets_unreachable = True  # when only blacklisted frontiers are left, forget the blacklist
 
     def __init__(self, robot_radius: float = 0.18, config: FrontierConfig | None = None,
                  on_belief: bool = False):
@@ -72,7 +73,7 @@ class FrontierPolicy(Policy):
         the map has changed since those goals failed, and stopping while a frontier remains is a stall.
         """
         plan = self._search(view, pose)
-        if plan is None and self.blacklist:
+        if plan is None and self.blacklist and self.forgets_unreachable:
             self.blacklist.clear()
             self.forgotten += 1
             plan = self._search(view, pose)

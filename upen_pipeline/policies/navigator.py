@@ -28,7 +28,7 @@ from upen_pipeline.mapping.view import MapView, Window
 from upen_pipeline.policies.controller import Controller, ControllerConfig
 from upen_pipeline.policies.plan import Plan
 from upen_pipeline.policies.policy import Policy
-from upen_pipeline.policies.progress import UNREACHABLE_RADIUS_M, ProgressConfig, ProgressMonitor
+from upen_pipeline.policies.progress import UNREACHABLE_RADIUS_M, GoalPursuit, ProgressConfig, ProgressMonitor
 from upen_pipeline.policies.rescue import CoverageRescue, RescueConfig
 from upen_pipeline.policies.traversable import clearance_radius, tight_radius
 
@@ -57,6 +57,7 @@ class Navigator:
         self.controller = Controller(spec, ControllerConfig.for_robot(config.robot))
         self.stop_within = stop_within(config)
         self.monitor = ProgressMonitor(ProgressConfig.from_policy(p))
+        self.pursuit = GoalPursuit(p.progress_goal_replans, p.progress_min_motion_m)
         rescue = RescueConfig.from_policy(p)
         if task != "explore":  # a point goal is found by going to it: never rescue
             rescue = replace(rescue, window=0)
@@ -69,6 +70,7 @@ class Navigator:
         self.policy.reset()
         self.controller.reset()
         self.monitor.reset()
+        self.pursuit.reset()
         self.rescue.reset()
         self.goal = None if goal is None else np.asarray(goal, dtype=float)
         self.plan: Plan | None = None
@@ -117,13 +119,14 @@ class Navigator:
     def _give_up(self, stg) -> None:
         """Tell the policies a short-term goal is unreachable in practice, unless it is the final goal
         (which is never dropped)."""
-        if self.goal is None or np.hypot(*(stg - self.goal)) >= UNREACHABLE_RADIUS_M:
+        if not self._is_final_goal(stg):
             self.policy.mark_unreachable(stg)
             self.rescue.policy.mark_unreachable(stg)
 
     def stats(self) -> dict:
         """What decided this episode's plans: replans per mode, and the policies' own counters."""
         return {"plan_modes": dict(sorted(self.plan_modes.items())), "stalls_detected": self.monitor.stalls,
+                "goals_not_approached": self.pursuit.given_up,
                 "rescues": self.rescue.rescues, "rescue_revealed_m2": self.rescue.revealed_m2,
                 "wedge_probes": self.controller.probes, "retraces": self.controller.retraces,
                 "lattice_threads": self.controller.threads, "lattice_rethreads": self.controller.rethreads,
@@ -158,24 +161,43 @@ class Navigator:
         self._replan(mapper, pose, trigger="progress")
 
     def _replan(self, mapper: Mapper, pose, trigger: str = "") -> None:
-        """Plan now; `trigger` (e.g. "progress") prefixes the mode recorded when not the usual schedule."""
-        self.plans_made += 1
-        self.plan = None
+        """Plan now; `trigger` (e.g. "progress") prefixes the mode recorded when not the usual schedule.
+        A plan for the goal the robot has been failing to get nearer (`GoalPursuit`) gives that goal up
+        and plans once more; only the plan kept counts as a replan."""
+        self.plans_made += 1  # first: the seed of this replan's planning calls
+        plan, mode = self._plan(mapper, pose, trigger)
+        if self._not_approached(plan, pose):
+            self._give_up(plan.stg)
+            plan, mode = self._plan(mapper, pose, f"{trigger}, no approach" if trigger else "no approach")
+            self._not_approached(plan, pose)  # the pursuit of the new goal starts here
+        self.plan, self.since_plan = plan, 0
+        if plan is not None:
+            self.last_stg = plan.stg
+        self.plan_modes[mode] += 1
+        if plan is None or getattr(plan.source, "last_resort", False):
+            self.plan_failures += 1  # no planner found a path (a straight line to the goal is no plan)
+
+    def _plan(self, mapper: Mapper, pose, trigger: str) -> tuple[Plan | None, str]:
+        """The rescue's plan while it is active, else the policy's; with the mode it is recorded as."""
+        plan = None
         if self.rescue.active:
-            self.plan = self.plan_with(self.rescue.policy, mapper, pose)
-            if self.plan is None:
+            plan = self.plan_with(self.rescue.policy, mapper, pose)
+            if plan is None:
                 self.rescue.stop()
             else:
                 trigger = f"rescue{', ' + trigger if trigger else ''}"
-        if self.plan is None:
-            self.plan = self.plan_with(self.policy, mapper, pose)
-        self.since_plan = 0
-        if self.plan is not None:
-            self.last_stg = self.plan.stg
-        reason = self.plan.reason if self.plan is not None else "no plan"
-        self.plan_modes[f"{trigger}: {reason}" if trigger else reason] += 1
-        if self.plan is None or getattr(self.plan.source, "last_resort", False):
-            self.plan_failures += 1  # no planner found a path (a straight line to the goal is no plan)
+        if plan is None:
+            plan = self.plan_with(self.policy, mapper, pose)
+        reason = plan.reason if plan is not None else "no plan"
+        return plan, f"{trigger}: {reason}" if trigger else reason
+
+    def _not_approached(self, plan: Plan | None, pose) -> bool:
+        """Records that `plan` was chosen; True when its goal is one the robot keeps failing to get
+        nearer (`GoalPursuit`). The final goal is never given up."""
+        return plan is not None and not self._is_final_goal(plan.stg) and self.pursuit.chosen(plan.stg, pose)
+
+    def _is_final_goal(self, stg) -> bool:
+        return self.goal is not None and bool(np.hypot(*(stg - self.goal)) < UNREACHABLE_RADIUS_M)
 
     def plan_with(self, policy: Policy, mapper: Mapper, pose) -> Plan | None:
         """One planning call of `policy` on the planning window around the agent (and the goal)."""

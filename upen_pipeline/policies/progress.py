@@ -8,7 +8,8 @@ moves within the window are a stall too, whatever else happened: the way the con
 not there.
 
 The navigator gives up the short-term goal of a stall; `UnreachablePlaces` is how a policy remembers
-such goals so that it does not choose one again.
+such goals so that it does not choose one again. `GoalPursuit` catches the stall the window misses:
+a robot that keeps moving, and keeps being sent to the same goal, without ever getting nearer it.
 """
 
 from __future__ import annotations
@@ -101,3 +102,45 @@ class UnreachablePlaces:
         for p in self.points:
             keep &= np.hypot(xy[..., 0] - p[0], xy[..., 1] - p[1]) >= self.radius
         return keep
+
+
+class GoalPursuit:
+    """Is the robot getting nearer the goal its replans keep choosing? Call `chosen` at every replan.
+
+    A goal chosen again (within `same_m` of the one pursued) counts a miss when the robot is not
+    `min_approach_m` nearer it than at any replan since the goal was first chosen; `max_misses` misses
+    in a row mean the goal is unreachable in practice (on an imported floor plan the controller swung
+    about below a cabinet's corner for four replans, 90 steps, heading for a frontier in a strip
+    narrower than the robot, and the monitor saw motion). max_misses = 0 never gives up.
+    """
+
+    def __init__(self, max_misses: int, min_approach_m: float, same_m: float = UNREACHABLE_RADIUS_M):
+        self.max_misses, self.min_approach_m = int(max_misses), float(min_approach_m)
+        self.same_m = float(same_m)
+        self.reset()
+
+    def reset(self) -> None:
+        """A new episode: no goal pursued, none given up."""
+        self.given_up = 0
+        self._forget()
+
+    def _forget(self) -> None:
+        self.goal: np.ndarray | None = None
+        self.nearest_m, self.misses = np.inf, 0
+
+    def chosen(self, goal_xy, position_xy) -> bool:
+        """Record that a replan chose `goal_xy` with the robot at `position_xy`; True: give it up."""
+        goal = np.asarray(goal_xy, dtype=float)[:2]
+        distance = float(np.hypot(*(goal - np.asarray(position_xy, dtype=float)[:2])))
+        if self.goal is None or np.hypot(*(goal - self.goal)) >= self.same_m:
+            self.goal, self.nearest_m, self.misses = goal.copy(), distance, 0
+            return False
+        if distance < self.nearest_m - self.min_approach_m:
+            self.nearest_m, self.misses = distance, 0
+            return False
+        self.misses += 1
+        if self.max_misses == 0 or self.misses < self.max_misses:
+            return False
+        self.given_up += 1
+        self._forget()
+        return True

@@ -42,7 +42,13 @@ class OpeningFrontiers(FrontierPolicy):
     unknown cell, a gap between the fragments of a ragged wall joined a frontier to the whole unseen
     wing behind the wall: on a floor cut from a scan the rescue sent the robot to four such gaps
     beside it, one after another, while the doorway into that wing was 5 m away (a stall of 357
-    steps with 47 m^2 left)."""
+    steps with 47 m^2 left).
+
+    Frontiers given up stay given up for the rest of the rescue (each rescue starts afresh): when only
+    those are left, the rescue ends. Forgetting them, as FBE does, sent the robot back to the only
+    opening frontier there was, in a strip narrower than itself, for 90 more steps."""
+
+    forgets_unreachable = False
 
     def _worth_visiting(self, clusters: list[np.ndarray], classes: np.ndarray, traversable: np.ndarray,
                         spec: GridSpec) -> list[np.ndarray]:
@@ -117,6 +123,7 @@ class CoverageRescue:
         self.until_m2 = covered_m2 + self.config.area_m2
         self._started_m2 = float(covered_m2)
         self.rescues += 1
+        self.policy.reset()  # the map has grown since the last rescue's frontiers were given up
         return True
 
     def stop(self) -> None:
