@@ -173,9 +173,9 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
     # it ended (coverage counts every observed cell, so this is a lower bound on what was left).
     reachable_m2 = float(record.reference.sum() * truth.spec.cell_area)
     result["uncovered_reachable_after_stall_m2"] = max(reachable_m2 - covered[stall_end], 0.0)
-    result["uncovered_in_reach_after_stall_m2"] = uncovered_in_reach(agent, truth, config, covered, stall_end)
+    left_m2 = uncovered_in_reach(agent, truth, config.mapping.proj_max_depth, covered, stall_end)
+    result["uncovered_in_reach_after_stall_m2"] = left_m2
     if task == "explore":  # a point goal needs no coverage: its stalls show as `longest_stall_steps`
-        left_m2 = result["uncovered_in_reach_after_stall_m2"]
         result["stalled_with_floor_left"] = float(result["longest_stall_steps"] > STALL_STEPS
                                                   and left_m2 > STALL_LEFT_M2)
     result["wall_time_s"] = time.perf_counter() - started
@@ -186,12 +186,13 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
     return result
 
 
-def uncovered_in_reach(agent: Agent, truth: GroundTruth, config: Config, covered: list[float],
+def uncovered_in_reach(agent: Agent, truth: GroundTruth, sight_m: float, covered: list[float],
                        stall_end: int) -> float:
-    """The floor in reach of the robot (`floor_in_reach_of`) still unobserved when the longest stall
-    ended, in m^2: what it leaves unobserved at the end, plus all it observed after the stall (an upper
-    bound: the map at the stall's end is gone, and what came after may lie elsewhere)."""
-    in_reach = floor_in_reach_of(truth, config.mapping.proj_max_depth)
+    """The floor in reach of the robot (`floor_in_reach_of`, seen up to `sight_m`) still unobserved when
+    the longest stall ended, in m^2: what it leaves unobserved at the end, plus all it observed after
+    the stall (an upper bound: the map at the stall's end is gone, and what came after may lie
+    elsewhere)."""
+    in_reach = floor_in_reach_of(truth, sight_m)
     seen = resample_to(agent.mapper.observed.observed, agent.spec, truth.spec, truth.start_pose, fill=0) > 0
     left = float((in_reach & ~seen).sum() * truth.spec.cell_area)
     return left + max(covered[-1] - covered[stall_end], 0.0)

@@ -166,10 +166,10 @@ class Navigator:
         and plans once more; only the plan kept counts as a replan."""
         self.plans_made += 1  # first: the seed of this replan's planning calls
         plan, mode = self._plan(mapper, pose, trigger)
-        if self._not_approached(plan, pose):
+        if self._pursued_in_vain(plan, pose):
             self._give_up(plan.stg)
             plan, mode = self._plan(mapper, pose, f"{trigger}, no approach" if trigger else "no approach")
-            self._not_approached(plan, pose)  # the pursuit of the new goal starts here
+            self._pursued_in_vain(plan, pose)  # the pursuit of the new goal starts here
         self.plan, self.since_plan = plan, 0
         if plan is not None:
             self.last_stg = plan.stg
@@ -191,7 +191,7 @@ class Navigator:
         reason = plan.reason if plan is not None else "no plan"
         return plan, f"{trigger}: {reason}" if trigger else reason
 
-    def _not_approached(self, plan: Plan | None, pose) -> bool:
+    def _pursued_in_vain(self, plan: Plan | None, pose) -> bool:
         """Records that `plan` was chosen; True when its goal is one the robot keeps failing to get
         nearer (`GoalPursuit`). The final goal is never given up."""
         return plan is not None and not self._is_final_goal(plan.stg) and self.pursuit.chosen(plan.stg, pose)
