@@ -369,6 +369,20 @@ def test_the_rescue_starts_after_a_window_without_new_map_and_ends_once_the_map_
     assert not rescue.active and rescue.rescues == 0 and rescue.revealed_m2 == 0.0
 
 
+def test_by_default_a_robot_that_crawls_round_known_rooms_is_rescued_one_that_explores_is_not():
+    """Specks of new map (1 m^2 in a 150-step window) are no exploring; 3 m^2 in one is."""
+    rescue_config = RescueConfig.from_policy(Config().policy)
+    assert rescue_config.window == 150
+
+    def first_rescue(m2_per_window: float) -> int | None:
+        rescue = CoverageRescue(rescue_config, 0.18, 0.13)
+        steps = range(1, 400)
+        return next((t for t in steps if rescue.update(10.0 + m2_per_window * t / 150)), None)
+
+    assert first_rescue(1.0) == 151
+    assert first_rescue(3.0) is None
+
+
 def test_a_rescue_that_reveals_nothing_for_a_window_hands_back():
     rescue = CoverageRescue(RescueConfig(window=10, min_area_m2=0.5, area_m2=2.0), 0.18, 0.13)
     starts = [t + 1 for t in range(25) if rescue.update(5.0)]

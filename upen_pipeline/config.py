@@ -231,9 +231,11 @@ class PolicyConfig(_Section):
     # `rescue_min_area_m2` over `rescue_window` steps (half the 300 steps that count as a stall in the
     # evaluation), replans go to the observed map's frontiers until it has grown by `rescue_area_m2`.
     # Predicted void can hide reachable floor from every objective on the fused map; this finds it.
-    # rescue_window = 0 turns it off.
+    # 2 m^2, not "nothing new": a robot that crawls round the furniture of the rooms it knows keeps
+    # seeing specks (2 m^2 in 175 steps while half a floor lay behind a wall the members called the
+    # building's outline). rescue_window = 0 turns it off.
     rescue_window: int = Field(150, ge=0)
-    rescue_min_area_m2: float = Field(0.5, ge=0.0)
+    rescue_min_area_m2: float = Field(2.0, ge=0.0)
     rescue_area_m2: float = Field(2.0, gt=0.0)
 
 

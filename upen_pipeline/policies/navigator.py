@@ -7,7 +7,7 @@ if it has just planned, else give up the goal, replan, and try the chain's escap
 controller cannot reach the new goal either. A progress monitor watches for the stalls the controller
 does not report (oscillating between goals, pushing against what the map misses): then the
 short-term goal is marked unreachable for the policy (never the final point goal) and the navigator
-replans at once. When exploring stops revealing anything, the coverage rescue (`rescue.py`) hands
+replans at once. When exploring reveals little for a while, the coverage rescue (`rescue.py`) hands
 the replans to the observed map's frontiers for a while. Every plan reads the maps with the
 controller's bumps blocking, like observed obstacles, whatever the prediction says.
 """

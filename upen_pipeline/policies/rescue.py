@@ -1,11 +1,12 @@
-"""Coverage rescue: when exploring stops revealing anything, go to the observed map's frontiers.
+"""Coverage rescue: when exploring reveals little for a while, go to the observed map's frontiers.
 
 The predicted maps can hide floor: members that agree a wing is outside the building give it no
 variance and no frontier, and it blocks planning, so neither UPEN nor FBE on the fused map is drawn
-there, while the robot keeps moving (no progress stall). The rescue watches the observed area alone:
-when it grew by less than `min_area_m2` over `window` steps, every replan goes to the nearest frontier
-of the observed map (which no prediction can hide) from which the robot can drive into a large unknown
-region, until the observed area has grown by `area_m2`; then the method's own policy decides again.
+there, while the robot keeps moving (no progress stall) and seeing specks of the rooms it knows.
+The rescue watches the observed area alone: when it grew by less than `min_area_m2` over `window`
+steps, every replan goes to the nearest frontier of the observed map (which no prediction can hide)
+from which the robot can drive into a large unknown region, until the observed area has grown by
+`area_m2`; then the method's own policy decides again.
 Plans it makes are recorded as `rescue: frontier`.
 
 When no such frontier can be reached under the usual margin, the rescue looks again at once with the
