@@ -383,6 +383,21 @@ def test_by_default_a_robot_that_crawls_round_known_rooms_is_rescued_one_that_ex
     assert first_rescue(3.0) is None
 
 
+def test_frontiers_a_rescue_gave_up_stay_given_up_until_the_map_has_grown():
+    rescue = CoverageRescue(RescueConfig(window=10, min_area_m2=0.5, area_m2=2.0), 0.18, 0.13)
+    given_up = lambda: (len(rescue.policy.usual.blacklist), len(rescue.policy.tight.blacklist))  # noqa: E731
+    starts = [t + 1 for t in range(11) if rescue.update(5.0)]
+    assert starts == [11]
+    rescue.policy.mark_unreachable(np.array([1.0, 2.0]))
+    starts = [t + 12 for t in range(22) if rescue.update(5.4)]  # handed back, then a second rescue
+    assert starts == [33] and rescue.rescues == 2
+    assert given_up() == (1, 1)  # 0.4 m^2 of new map: the same frontier would fail again
+    rescue.update(8.0)  # 3 m^2 more: this rescue ends, the next one looks afresh
+    assert not rescue.active
+    assert any(rescue.update(8.0) for _ in range(20))  # stops at the third rescue's start
+    assert rescue.rescues == 3 and given_up() == (0, 0)
+
+
 def test_a_rescue_that_reveals_nothing_for_a_window_hands_back():
     rescue = CoverageRescue(RescueConfig(window=10, min_area_m2=0.5, area_m2=2.0), 0.18, 0.13)
     starts = [t + 1 for t in range(25) if rescue.update(5.0)]

@@ -45,9 +45,10 @@ class OpeningFrontiers(FrontierPolicy):
     beside it, one after another, while the doorway into that wing was 5 m away (a stall of 357
     steps with 47 m^2 left).
 
-    Frontiers given up stay given up for the rest of the rescue (each rescue starts afresh): when only
-    those are left, the rescue ends. Forgetting them, as FBE does, sent the robot back to the only
-    opening frontier there was, in a strip narrower than itself, for 90 more steps."""
+    Frontiers given up stay given up for the rest of the rescue, and for the rescues after it until
+    the observed map has grown by a rescue's `area_m2` (`CoverageRescue`): when only those are left,
+    the rescue ends. Forgetting them, as FBE does, sent the robot back to the only opening frontier
+    there was, in a strip narrower than itself, for 90 more steps."""
 
     forgets_unreachable = False
 
@@ -100,6 +101,7 @@ class CoverageRescue:
         self.rescues = 0
         self._started_m2 = self._last_m2 = 0.0
         self._revealed_m2 = 0.0  # new map seen during the rescues that have ended
+        self._forgot_at_m2 = -np.inf  # the observed area when the given-up frontiers were last forgotten
 
     @property
     def revealed_m2(self) -> float:
@@ -124,7 +126,12 @@ class CoverageRescue:
         self.until_m2 = covered_m2 + self.config.area_m2
         self._started_m2 = float(covered_m2)
         self.rescues += 1
-        self.policy.reset()  # the map has grown since the last rescue's frontiers were given up
+        # Frontiers given up stay given up until the map has grown by what ends a rescue: on a clean
+        # imported floor the second rescue, 1.3 m^2 of new map after the first, went back to the same
+        # four frontiers the first had given up, for 100 steps.
+        if covered_m2 - self._forgot_at_m2 >= self.config.area_m2:
+            self.policy.reset()
+            self._forgot_at_m2 = float(covered_m2)
         return True
 
     def stop(self) -> None:
