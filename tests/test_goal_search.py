@@ -8,8 +8,9 @@ from upen_pipeline.policies.direct import goal_paths
 from upen_pipeline.policies.upen import UpenParams
 
 RES, SIZE_M = 0.05, 12.0
-# Iterations decide, not time: on a loaded machine the 0.5 s limit cut the longer search.
 START, GOAL = (0.5, 6.0), (11.5, 6.0)
+# Iterations decide, not time: on a loaded machine the 0.5 s limit cut the longer search.
+PARAMS = UpenParams(time_limit=60.0)
 
 
 def serpentine(walls: int, gap_m: float = 0.8) -> np.ndarray:
@@ -28,7 +29,7 @@ def serpentine(walls: int, gap_m: float = 0.8) -> np.ndarray:
 
 def test_a_long_way_round_the_candidates_miss_is_found_by_the_longer_search():
     space = GridPlanningSpace(serpentine(4), (0.0, 0.0), RES, 0.18)
-    paths, longer = goal_paths(space, START, GOAL, UpenParams(time_limit=60.0), seed=0)
+    paths, longer = goal_paths(space, START, GOAL, PARAMS, seed=0)
     assert longer and len(paths) == 1  # the 10 candidate solves of 2500 iterations found none
     path = paths[0]
     assert np.hypot(*(path[-1] - GOAL)) <= 0.1 + 1e-9 and space.is_valid(path).all()
@@ -39,4 +40,4 @@ def test_no_longer_search_where_the_grid_has_no_way():
     closed = serpentine(4)
     closed[:, 48:50] = 1.0  # the first wall's gap shut
     space = GridPlanningSpace(closed, (0.0, 0.0), RES, 0.18)
-    assert goal_paths(space, START, GOAL, UpenParams(time_limit=60.0), seed=0) == ([], False)
+    assert goal_paths(space, START, GOAL, PARAMS, seed=0) == ([], False)

@@ -385,7 +385,10 @@ def test_by_default_a_robot_that_crawls_round_known_rooms_is_rescued_one_that_ex
 
 def test_frontiers_a_rescue_gave_up_stay_given_up_until_the_map_has_grown():
     rescue = CoverageRescue(RescueConfig(window=10, min_area_m2=0.5, area_m2=2.0), 0.18, 0.13)
-    given_up = lambda: (len(rescue.policy.usual.blacklist), len(rescue.policy.tight.blacklist))  # noqa: E731
+
+    def given_up() -> tuple[int, int]:
+        return len(rescue.policy.usual.blacklist), len(rescue.policy.tight.blacklist)
+
     starts = [t + 1 for t in range(11) if rescue.update(5.0)]
     assert starts == [11]
     rescue.policy.mark_unreachable(np.array([1.0, 2.0]))

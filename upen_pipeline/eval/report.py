@@ -318,7 +318,8 @@ POINTNAV_METRICS = (
 BEHAVIOUR_METRICS = (
     Metric("Coll/100 steps", "collisions_per_100_steps"),
     Metric("Longest stall (steps)", "longest_stall_steps"),
-    # Episodes whose longest stall ran over 300 steps while over 10 m^2 of floor in reach was unmapped.
+    # Episodes whose longest stall ran over STALL_STEPS while over STALL_LEFT_M2 of the floor in reach was
+    # unmapped (eval/episode.py).
     Metric("Stalled (%)", "stalled_with_floor_left", scale=100.0),
 )
 
