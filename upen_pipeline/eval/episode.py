@@ -8,6 +8,7 @@ start pose before comparison, so no metric ever reads GT into the agent.
 from __future__ import annotations
 
 import time
+from collections import Counter
 
 import numpy as np
 import skfmm
@@ -17,6 +18,7 @@ from upen_pipeline.actions import Action
 from upen_pipeline.agent import Agent
 from upen_pipeline.config import Config
 from upen_pipeline.eval import metrics
+from upen_pipeline.eval.metrics import STALL_GROWTH_M2, STALL_LEFT_M2, STALL_STEPS
 from upen_pipeline.eval.runner import ProgressFn
 from upen_pipeline.eval.uncertainty import uncertainty_quality
 from upen_pipeline.geometry import between
@@ -86,11 +88,6 @@ def map_snapshot(agent: Agent, truth: GroundTruth, reference: np.ndarray) -> dic
     return out
 
 
-STALL_GROWTH_M2 = 0.5  # coverage growth below this over a run of steps: the run is a stall
-# The project's criterion of a stall that matters: this many steps while this much floor in reach is left.
-STALL_STEPS, STALL_LEFT_M2 = 300, 10.0
-
-
 def longest_stall_span(covered_m2, min_growth_m2: float = STALL_GROWTH_M2) -> tuple[int, int]:
     """(length, last step) of the longest run of consecutive steps over which the covered area grew by
     less than `min_growth_m2`; (0, 0) for fewer than two values.
@@ -141,6 +138,29 @@ class MapRecord:
         return self.snapshots[max(self.snapshots)]
 
 
+class ReplansWhileFloorLeft:
+    """The replans (by mode, as `plan_modes`) made while at least `min_left_m2` of the floor in reach
+    was unobserved. A floor covered by step 400 leaves 600 steps in which no objective has anything
+    to choose and the far mode cleans up specks of variance; over the whole episode the share local
+    branches decide mixes the two phases, so exploration records this one apart."""
+
+    def __init__(self, in_reach: np.ndarray, truth_spec, start_pose, min_left_m2: float = STALL_LEFT_M2):
+        self.in_reach, self.truth_spec, self.start_pose = in_reach, truth_spec, start_pose
+        self.min_left_m2 = min_left_m2
+        self.modes: Counter = Counter()
+        self._before: Counter = Counter()
+
+    def after_step(self, t: int, agent: Agent, env: UpenEnv) -> None:
+        modes = agent.navigator.plan_modes
+        if modes == self._before:
+            return
+        made = Counter(modes)
+        made.subtract(self._before)
+        self._before = Counter(modes)
+        if unobserved_m2(self.in_reach, agent, self.truth_spec, self.start_pose) >= self.min_left_m2:
+            self.modes.update(+made)
+
+
 def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None = None,
                 agent: Agent | None = None, on_step=None) -> dict:
     """Run one episode; returns a flat dict of metrics (and a `snapshots` dict per snapshot step)."""
@@ -153,6 +173,8 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
     agent.reset(map_shape=env.map_shape)  # `mapping.global_shape=auto`: a map sized to this building
     start = env.ground_truth().start_pose
     record = MapRecord(config, steps, reachable_free(env.ground_truth()))
+    in_reach = floor_in_reach_of(env.ground_truth(), config.mapping.proj_max_depth)
+    replans = ReplansWhileFloorLeft(in_reach, env.ground_truth().spec, start) if task == "explore" else None
     true_rel, stopped, covered = [np.zeros(3)], False, [0.0]
     for t in range(1, steps + 1):
         action = agent.act(obs, gt_pose=true_rel[-1])
@@ -162,6 +184,8 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
         if on_step is not None:
             on_step(t, agent, env)
         record.after_step(t, agent, env)
+        if replans is not None:
+            replans.after_step(t, agent, env)
         if terminated or truncated:
             stopped = bool(terminated and action == Action.STOP)
             break
@@ -173,11 +197,12 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
     # it ended (coverage counts every observed cell, so this is a lower bound on what was left).
     reachable_m2 = float(record.reference.sum() * truth.spec.cell_area)
     result["uncovered_reachable_after_stall_m2"] = max(reachable_m2 - covered[stall_end], 0.0)
-    left_m2 = uncovered_in_reach(agent, truth, config.mapping.proj_max_depth, covered, stall_end)
+    left_m2 = uncovered_in_reach(agent, truth, in_reach, covered, stall_end)
     result["uncovered_in_reach_after_stall_m2"] = left_m2
     if task == "explore":  # a point goal needs no coverage: its stalls show as `longest_stall_steps`
         result["stalled_with_floor_left"] = float(result["longest_stall_steps"] > STALL_STEPS
                                                   and left_m2 > STALL_LEFT_M2)
+        result["plan_modes_floor_left"] = dict(sorted(replans.modes.items()))
     result["wall_time_s"] = time.perf_counter() - started
     result["ms_per_step"] = 1e3 * result["wall_time_s"] / max(truth.steps, 1)
     result.update({f"final_{k}": v for k, v in final.items()})
@@ -186,16 +211,20 @@ def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None
     return result
 
 
-def uncovered_in_reach(agent: Agent, truth: GroundTruth, sight_m: float, covered: list[float],
+def uncovered_in_reach(agent: Agent, truth: GroundTruth, in_reach: np.ndarray, covered: list[float],
                        stall_end: int) -> float:
-    """The floor in reach of the robot (`floor_in_reach_of`, seen up to `sight_m`) still unobserved when
-    the longest stall ended, in m^2: what it leaves unobserved at the end, plus all it observed after
-    the stall (an upper bound: the map at the stall's end is gone, and what came after may lie
-    elsewhere)."""
-    in_reach = floor_in_reach_of(truth, sight_m)
-    seen = resample_to(agent.mapper.observed.observed, agent.spec, truth.spec, truth.start_pose, fill=0) > 0
-    left = float((in_reach & ~seen).sum() * truth.spec.cell_area)
+    """The floor in reach of the robot (`in_reach`: `floor_in_reach_of` the sensor's range) still
+    unobserved when the longest stall ended, in m^2: what it leaves unobserved at the end, plus all it
+    observed after the stall (an upper bound: the map at the stall's end is gone, and what came after
+    may lie elsewhere)."""
+    left = unobserved_m2(in_reach, agent, truth.spec, truth.start_pose)
     return left + max(covered[-1] - covered[stall_end], 0.0)
+
+
+def unobserved_m2(cells: np.ndarray, agent: Agent, truth_spec, start_pose) -> float:
+    """The area of `cells` (on the GT grid `truth_spec`) the agent has not observed, in m^2."""
+    seen = resample_to(agent.mapper.observed.observed, agent.spec, truth_spec, start_pose, fill=0) > 0
+    return float((cells & ~seen).sum() * truth_spec.cell_area)
 
 
 def _episode_result(config: Config, task: str, episode: Episode, agent: Agent, truth: GroundTruth,

@@ -14,6 +14,10 @@ import numpy as np
 from upen_pipeline.geometry import wrap_angle
 from upen_pipeline.map_classes import FREE, OCCUPIED, UNKNOWN
 
+STALL_GROWTH_M2 = 0.5  # coverage growth below this over a run of steps: the run is a stall
+# The project's criterion of a stall that matters: this many steps while this much floor in reach is left.
+STALL_STEPS, STALL_LEFT_M2 = 300, 10.0
+
 
 def _labels(array, name: str) -> np.ndarray:
     array = np.asarray(array)

@@ -319,7 +319,7 @@ BEHAVIOUR_METRICS = (
     Metric("Coll/100 steps", "collisions_per_100_steps"),
     Metric("Longest stall (steps)", "longest_stall_steps"),
     # Episodes whose longest stall ran over STALL_STEPS while over STALL_LEFT_M2 of the floor in reach was
-    # unmapped (eval/episode.py).
+    # unmapped (eval/metrics.py).
     Metric("Stalled (%)", "stalled_with_floor_left", scale=100.0),
 )
 

@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from upen_pipeline.eval.metrics import STALL_LEFT_M2
+
 EXPLORE_COLUMNS = ("final_coverage_m2", "final_coverage_percent", "final_map_accuracy_m2", "final_iou_mean",
                    "ate", "collisions_per_100_steps", "longest_stall_steps", "stalled_with_floor_left",
                    "ms_per_step")
@@ -92,13 +94,9 @@ def decisions(results: list[dict]) -> dict:
     """What decided the plans over all episodes: replans per mode (and shares), how often sigma
     changed the chosen point-goal path, which objective the planner minimised, where exploration
     candidates came from (tree / goals) and whether the planner was reproducible (false for PRM)."""
-    modes: dict[str, int] = {}
-    for r in results:
-        for mode, count in (r.get("plan_modes") or {}).items():
-            modes[mode] = modes.get(mode, 0) + count
-    total = sum(modes.values())
-    out = {"plan_modes": dict(sorted(modes.items())),
-           "plan_mode_shares": {m: c / total for m, c in sorted(modes.items())} if total else {}}
+    out = _mode_counts(results, "plan_modes", "plan_mode_shares")
+    if any("plan_modes_floor_left" in r for r in results):  # exploration: while floor was left to find
+        out.update(_mode_counts(results, "plan_modes_floor_left", "plan_mode_shares_floor_left"))
     ucb = sum(r.get("ucb_replans", 0) for r in results)
     if ucb:
         out["sigma_decisive_share"] = sum(r.get("sigma_decisive", 0) for r in results) / ucb
@@ -116,6 +114,17 @@ def decisions(results: list[dict]) -> dict:
         out["time_cut_solves"] = sum(cuts)
         out["episodes_with_time_cuts"] = sum(c > 0 for c in cuts)
     return out
+
+
+def _mode_counts(results: list[dict], key: str, shares_key: str) -> dict:
+    """The replans per mode of `key` summed over `results`, and each mode's share of them."""
+    modes: dict[str, int] = {}
+    for r in results:
+        for mode, count in (r.get(key) or {}).items():
+            modes[mode] = modes.get(mode, 0) + count
+    total = sum(modes.values())
+    return {key: dict(sorted(modes.items())),
+            shares_key: {m: c / total for m, c in sorted(modes.items())} if total else {}}
 
 
 def fmt(stat: dict, digits: int = 2) -> str:
@@ -143,7 +152,23 @@ def format_summary(summary: dict) -> str:
     label = f"{summary['method']} ({summary['planner']}, {summary['slam_mode']})"
     row = f"| {label} | {ok}/{summary['episodes']} | "
     row += " | ".join(fmt(m[c]) for c in columns) + " |"
-    return f"{head}\n{rule}\n{row}" + reproducibility_note(summary)
+    return f"{head}\n{rule}\n{row}" + modes_note(summary) + reproducibility_note(summary)
+
+
+def modes_note(summary: dict) -> str:
+    """A line under the table: the shares of the replans each mode decided, over the run and, for
+    exploration, while floor was left to find ("" for a run without replans)."""
+    def shares(key: str) -> str:
+        top = sorted((summary.get(key) or {}).items(), key=lambda item: -item[1])
+        return ", ".join(f"{mode} {100 * share:.0f} %" for mode, share in top[:4])
+
+    if not summary.get("plan_mode_shares"):
+        return ""
+    note = f"\nreplans: {shares('plan_mode_shares')}"
+    if summary.get("plan_mode_shares_floor_left"):
+        note += f"\nreplans while floor was left (>= {STALL_LEFT_M2:g} m^2 in reach unobserved): "
+        note += shares("plan_mode_shares_floor_left")
+    return note
 
 
 def reproducibility_note(summary: dict) -> str:
