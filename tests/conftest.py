@@ -155,3 +155,9 @@ class TwoRooms:
 @pytest.fixture(scope="session")
 def two_rooms() -> TwoRooms:
     return TwoRooms()
+
+
+@pytest.fixture(scope="session")
+def small_room() -> TwoRooms:
+    """One room of 3 x 3 m (the dividing wall and the table lie beyond it)."""
+    return TwoRooms(w=3.0, d=3.0)

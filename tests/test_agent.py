@@ -32,9 +32,8 @@ def test_fbe_leaves_the_first_room(two_rooms):
     assert r["final_coverage_percent"] > 60
 
 
-def test_replans_count_as_made_with_floor_left_only_while_10_m2_in_reach_are_unobserved(two_rooms):
-    from conftest import TwoRooms
-
+def test_replans_count_as_made_with_floor_left_only_while_10_m2_in_reach_are_unobserved(
+        two_rooms, small_room):
     r = explore(two_rooms, "fbe", steps=200)  # 40 m^2 of floor: the first replans have most of it left
     left, made = sum(r["plan_modes_floor_left"].values()), sum(r["plan_modes"].values())
     assert 0 < left < made  # the last ones come with under 10 m^2 left
@@ -42,7 +41,7 @@ def test_replans_count_as_made_with_floor_left_only_while_10_m2_in_reach_are_uno
     summary = summarize([{**r, "status": "ok"}], two_rooms.config("explore", "policy.method=fbe"))
     assert summary["plan_modes_floor_left"] == r["plan_modes_floor_left"]
     assert format_summary(summary).splitlines()[-1].startswith("replans while floor was left (>= 10 m^2")
-    small = explore(TwoRooms(w=3.0, d=3.0), "fbe", steps=100)  # one room of 9 m^2: never 10 m^2 left
+    small = explore(small_room, "fbe", steps=100)  # one room of 9 m^2: never 10 m^2 left
     assert sum(small["plan_modes"].values()) > 0 and small["plan_modes_floor_left"] == {}
 
 

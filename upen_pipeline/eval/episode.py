@@ -154,11 +154,10 @@ class ReplansWhileFloorLeft:
         modes = agent.navigator.plan_modes
         if modes == self._before:
             return
-        made = Counter(modes)
-        made.subtract(self._before)
+        made = Counter(modes) - self._before  # the replans of this step, by mode
         self._before = Counter(modes)
         if unobserved_m2(self.in_reach, agent, self.truth_spec, self.start_pose) >= self.min_left_m2:
-            self.modes.update(+made)
+            self.modes.update(made)
 
 
 def run_episode(config: Config, task: str, episode: Episode, env: UpenEnv | None = None,
