@@ -120,7 +120,8 @@ def test_report_cli_compares_runs_one_row_per_directory(runs, tmp_path, capsys):
     dirs = [str(r.path) for r in runs]
     assert report_cli.main([*dirs, "--out", str(tmp_path / "cmp")]) == 0
     data = json.loads((tmp_path / "cmp.json").read_text())
-    explore, nav = data["tables"]
+    tables = {t["key"]: t for t in data["tables"]}
+    explore, nav = tables["compare-explore"], tables["compare-pointnav"]
     assert [r["label"] for r in explore["rows"]] == dirs[:3]
     assert [r["label"] for r in nav["rows"]] == dirs[3:]
     fbe = explore["rows"][0]["cells"]

@@ -4,6 +4,10 @@
     upen-report runs/a runs/b --out cmp       # runs: one row per run directory
     upen-report runs/a runs/b --out cmp --plot  # ... and cmp-curves.png: metric vs step, a line per run
 
+Run directories of one task are also paired episode by episode against the first one given
+(`eval/paired.py`): the change of each metric with its own interval, how many episodes came out
+higher, identical and lower, and the episodes that changed most.
+
 A directory with suite.json (from `upen-eval`) gets its paper tables rebuilt in place (report.md /
 .json); run directories (config.yaml + episodes.jsonl) are compared side by side, printed, and with
 --out written as .md and .json; --plot adds PREFIX-curves.png (coverage and map accuracy for
@@ -17,7 +21,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from upen_pipeline.eval import plots, report, report_files
+from upen_pipeline.eval import paired, plots, report, report_files
 from upen_pipeline.eval.suite import build_report
 
 COMMAND = "python -m upen_pipeline.cli.report"
@@ -51,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if not runs:
         return 0
-    tables = report.comparison_tables(runs)
+    tables = report.comparison_tables(runs) + paired.paired_tables(runs)
     for t in tables:
         print(t.markdown())
     if args.out:
