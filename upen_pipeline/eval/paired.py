@@ -94,7 +94,7 @@ def _paired_cells(reference: Run, run: Run, metrics: Sequence[Metric], columns: 
         delta = np.array([after[k] - before[k] for k in keys])
         cells[columns[1 + i]] = mean_ci(delta)
         if i == 0:
-            cells["Paired"] = f"{len(keys)} episodes"
+            cells["Paired"] = f"{len(keys)} episode{'' if len(keys) == 1 else 's'}"
             cells.update(zip(columns[-3:], _episode_counts(keys, delta, before, after), strict=True))
     return cells
 
