@@ -67,6 +67,7 @@ def test_a_robot_drives_its_trail_back_exactly():
         drive_actions(robot, controller, [action])
     # Back to the first place at least 1 m (straight line) away, on the very track it drove.
     assert not controller.retracing and np.allclose(robot.pose[:2], (1.25, 1.0), atol=1e-6)
+    assert controller.retraces_given_up == 0  # driven to its end
 
 
 def test_a_blocked_move_on_the_way_back_gives_the_retrace_up():
@@ -82,5 +83,5 @@ def test_a_blocked_move_on_the_way_back_gives_the_retrace_up():
         if action is None:
             break
         drive_actions(robot, controller, [action])
-    assert not controller.retracing and controller.retraces == 1
+    assert not controller.retracing and controller.retraces == 1 and controller.retraces_given_up == 1
     assert robot.pose[1] < 1.9  # it stopped at the wall instead of pushing on

@@ -90,6 +90,7 @@ class Controller:
         self.trail = Trail()
         self._way_back: list[np.ndarray] = []  # trail places still to drive back to, next last
         self.retraces = 0
+        self.retraces_given_up = 0  # retraces a blocked move ended before their end
         self.threads = 0  # blocked moves after which the action lattice found the way through
         self.rethreads = 0  # searches again on the way, after a move that landed off its course
         self._approach: list[Action] = []  # the final approach's actions still to take, next last
@@ -103,7 +104,7 @@ class Controller:
 
     def reset(self) -> None:
         self.bump_marks.clear()
-        self.steps, self.escapes, self.probes, self.retraces = 0, 0, 0, 0
+        self.steps, self.escapes, self.probes, self.retraces, self.retraces_given_up = 0, 0, 0, 0, 0
         self.threads = self.rethreads = self.approaches = 0
         self._approach = []
         self.blocked_moves.clear()
@@ -137,7 +138,10 @@ class Controller:
                 self.blocked_moves.add(self.steps, self.last_pose)
                 self._escape = []  # a probe's forward move was blocked: the next probe tries another way
                 self._course, self._approach = None, []
-                self._way_back = []  # the trail is not the way it was (actuation noise): give it up
+                # The trail is not the way it was (actuation noise, or the reverse of a slide along an
+                # obstacle, which no move makes): give it up.
+                self.retraces_given_up += int(bool(self._way_back))
+                self._way_back = []
         self.last_blocked = blocked
         self.consecutive_bumps = self.consecutive_bumps + 1 if blocked else 0
         if self.consecutive_bumps >= 3:

@@ -129,6 +129,7 @@ class Navigator:
                 "goals_not_approached": self.pursuit.given_up,
                 "rescues": self.rescue.rescues, "rescue_revealed_m2": self.rescue.revealed_m2,
                 "wedge_probes": self.controller.probes, "retraces": self.controller.retraces,
+                "retraces_given_up": self.controller.retraces_given_up,
                 "lattice_threads": self.controller.threads, "lattice_rethreads": self.controller.rethreads,
                 "final_approaches": self.controller.approaches,
                 "time_cut_solves": time_cuts() - self.time_cuts_before,  # > 0: not exactly reproducible
