@@ -11,17 +11,19 @@ from upen_pipeline.eval import report
 from upen_pipeline.eval.paired import paired_tables
 
 
-def write_run(root, name, coverage: dict, digest: str | None = "set-a", method="upen", failed=()):
-    """A run directory whose episodes (by key) covered `coverage` m^2; `digest`: run.json's episode set."""
+def write_run(root, name, coverage: dict, digest: str | None = "set-a", method="upen", failed=(),
+              task="explore"):
+    """A run directory whose episodes (by key) covered `coverage` m^2 (point-goal: reached with that SPL);
+    `digest`: run.json's episode set."""
     d = root / name
     d.mkdir()
-    (d / "config.yaml").write_text(dump_config(load_config("explore", [f"policy.method={method}"])))
+    (d / "config.yaml").write_text(dump_config(load_config(task, [f"policy.method={method}"])))
     lines = [{"key": k, "status": "ok", "final_coverage_m2": v, "final_map_accuracy_m2": 2 * v,
-              "collisions_per_100_steps": 0.5} for k, v in coverage.items()]
+              "spl": v, "success": v > 0, "collisions_per_100_steps": 0.5} for k, v in coverage.items()]
     lines += [{"key": k, "status": "error", "error": "RuntimeError: boom"} for k in failed]
     (d / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in lines))
     if digest is not None:
-        (d / "run.json").write_text(json.dumps({"format": 2, "task": "explore", "episodes_sha256": digest}))
+        (d / "run.json").write_text(json.dumps({"format": 2, "task": task, "episodes_sha256": digest}))
     return d
 
 
@@ -43,6 +45,17 @@ def test_differences_are_paired_on_the_episodes_both_runs_finished(tmp_path):
     assert cells["Cov (m²): higher / identical / lower"] == "1 / 1 / 1"
     assert cells["Cov (m²): ratio of means"] == f"{59 / 60:.3f}"
     assert cells["Largest changes"] == "c -3.0, a +2.0"  # b did not change: not listed
+
+
+def test_point_goal_runs_are_paired_on_spl_and_success_apart_from_exploration(tmp_path):
+    nav_ref = write_run(tmp_path, "nav-ref", {"a": 0.5, "b": 0.0}, task="pointnav", method="direct")
+    nav_new = write_run(tmp_path, "nav-new", {"a": 0.7, "b": 0.6}, task="pointnav")
+    explore = write_run(tmp_path, "explore", {"a": 10.0})
+    (table,) = paired_tables([report.load_run(d) for d in (explore, nav_ref, nav_new)])  # one explore run
+    cells = row(table, nav_new)
+    assert table.key == "paired-pointnav" and cells["Δ SPL (%)"]["mean"] == pytest.approx(40.0)
+    assert cells["Δ Success (%)"]["mean"] == pytest.approx(50.0)  # b: failed -> reached
+    assert cells["SPL (%): higher / identical / lower"] == "2 / 0 / 0"
 
 
 def test_runs_of_other_episode_sets_are_not_paired(tmp_path):

@@ -90,7 +90,7 @@ class Controller:
         self.trail = Trail()
         self._way_back: list[np.ndarray] = []  # trail places still to drive back to, next last
         self.retraces = 0
-        self.retraces_given_up = 0  # retraces a blocked move ended before their end
+        self.retraces_given_up = 0  # retraces that a blocked move ended early
         self.threads = 0  # blocked moves after which the action lattice found the way through
         self.rethreads = 0  # searches again on the way, after a move that landed off its course
         self._approach: list[Action] = []  # the final approach's actions still to take, next last
