@@ -16,9 +16,7 @@ another set can be another start pose.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 
@@ -34,25 +32,6 @@ PAIRED_METRICS = {
 }
 LARGEST = 3  # episodes listed with the largest changes of the first metric
 SAME = 1e-9  # a difference this small is none: the episode came out identical
-
-
-def episode_set_digest(run: Run) -> str | None:
-    """The digest of the episode set `run.json` records, or None where it has none."""
-    path = Path(run.path) / "run.json"
-    try:
-        return json.loads(path.read_text()).get("episodes_sha256")
-    except (OSError, json.JSONDecodeError):
-        return None
-
-
-def episode_values(run: Run, metric: Metric) -> dict[str, float]:
-    """{episode key: value} over the run's finished episodes that report `metric`."""
-    out = {}
-    for r in run.ok:
-        v = r.get(metric.key)
-        if isinstance(v, (bool, int, float)):
-            out[r["key"]] = float(v) * metric.scale
-    return out
 
 
 def paired_tables(runs: Sequence[Run]) -> list[Table]:
@@ -73,9 +52,9 @@ def _paired_table(reference: Run, runs: Sequence[Run], metrics: Sequence[Metric]
     table = Table(f"paired-{reference.task}", title, columns)
     table.notes = [f"Δ: mean ± 95% CI (Student t) of the per-episode differences over the episodes both "
                    f"runs finished; identical: the same value to {SAME:g}."]
-    digest = episode_set_digest(reference)
+    digest = reference.episodes_digest
     for run in runs:
-        other = episode_set_digest(run)
+        other = run.episodes_digest
         if digest is None or other != digest:
             why = "no run.json" if digest is None or other is None else "another episode set"
             table.rows.append(Row(str(run.path), {"Paired": f"not paired: {why}"}))
@@ -89,7 +68,7 @@ def _paired_table(reference: Run, runs: Sequence[Run], metrics: Sequence[Metric]
 def _paired_cells(reference: Run, run: Run, metrics: Sequence[Metric], columns: Sequence[str]) -> dict:
     cells: dict = {}
     for i, metric in enumerate(metrics):
-        before, after = episode_values(reference, metric), episode_values(run, metric)
+        before, after = reference.by_episode(metric), run.by_episode(metric)
         keys = sorted(set(before) & set(after))
         delta = np.array([after[k] - before[k] for k in keys])
         cells[columns[1 + i]] = mean_ci(delta)

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from upen_pipeline.config import Config, load_yaml
-from upen_pipeline.eval.run_dir import first_difference, flatten_config
+from upen_pipeline.eval.run_dir import RUN_FILE, first_difference, flatten_config
 from upen_pipeline.eval.runner import read_results
 from upen_pipeline.eval.summary import fmt, mean_ci, metric_range
 from upen_pipeline.policies.registry import Method, get_method, method_names
@@ -53,6 +53,7 @@ class Run:
     config: dict
     results: list[dict]
     command: str
+    episodes_digest: str | None = None  # run.json's digest of the episode set (None: not recorded)
 
     @property
     def ok(self) -> list[dict]:
@@ -103,17 +104,11 @@ class Run:
         return label if self.planner == DEFAULT_PLANNER else f"{label} ({self.planner})"
 
     def values(self, metric: Metric, snapshot: int | None = None) -> list[float]:
-        out = []
-        for r in self.ok:
-            source = r
-            if metric.snapshot:
-                source = (r.get("snapshots") or {}).get(str(snapshot)) or {}
-            v = source.get(metric.key)
-            if isinstance(v, bool):
-                v = float(v)
-            if isinstance(v, (int, float)):
-                out.append(float(v) * metric.scale)
-        return out
+        return [v for r in self.ok if (v := _value(r, metric, snapshot)) is not None]
+
+    def by_episode(self, metric: Metric, snapshot: int | None = None) -> dict[str, float]:
+        """{episode key: value} over the finished episodes that report `metric`."""
+        return {r["key"]: v for r in self.ok if (v := _value(r, metric, snapshot)) is not None}
 
     def stat(self, metric: Metric, snapshot: int | None = None) -> dict:
         """Mean and 95% CI over the ok episodes, the interval clipped to the metric's (scaled) range."""
@@ -126,6 +121,15 @@ class Run:
             unique = sorted({e.split(": ", 1)[-1] for e in errors})
             line += f"; {len(errors)} failed: " + " | ".join(unique[:3])
         return line
+
+
+def _value(result: dict, metric: Metric, snapshot: int | None) -> float | None:
+    """`metric` of one episode result (scaled; a bool as 0 / 1), or None where it has none."""
+    source = result
+    if metric.snapshot:
+        source = (result.get("snapshots") or {}).get(str(snapshot)) or {}
+    v = source.get(metric.key)
+    return float(v) * metric.scale if isinstance(v, (bool, int, float)) else None
 
 
 def registered_method(name: str) -> Method | None:
@@ -155,7 +159,15 @@ def load_run(path: str | Path) -> Run:
             command = ""
     if not command and (path / "command.txt").is_file():
         command = (path / "command.txt").read_text().strip()
-    return Run(path, config, read_results(path / "episodes.jsonl"), command)
+    return Run(path, config, read_results(path / "episodes.jsonl"), command, _episodes_digest(path))
+
+
+def _episodes_digest(path: Path) -> str | None:
+    """The episode set's digest that the run directory's run.json records, or None."""
+    try:
+        return json.loads((path / RUN_FILE).read_text()).get("episodes_sha256")
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+        return None
 
 
 # ----------------------------------------------------------------------------------------------
