@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from upen_pipeline.config import Config, load_yaml
-from upen_pipeline.eval.run_dir import RUN_FILE, first_difference, flatten_config
+from upen_pipeline.eval.run_dir import first_difference, flatten_config, stored_identity
 from upen_pipeline.eval.runner import read_results
 from upen_pipeline.eval.summary import fmt, mean_ci, metric_range
 from upen_pipeline.policies.registry import Method, get_method, method_names
@@ -165,8 +165,8 @@ def load_run(path: str | Path) -> Run:
 def _episodes_digest(path: Path) -> str | None:
     """The episode set's digest that the run directory's run.json records, or None."""
     try:
-        return json.loads((path / RUN_FILE).read_text()).get("episodes_sha256")
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+        return stored_identity(path).get("episodes_sha256")
+    except (OSError, ValueError):
         return None
 
 

@@ -216,7 +216,7 @@ def check_run_dir(out: Path, cfg: Config, identity: dict | None = None) -> None:
     episode set of `identity`, when given) would write; None when it is fresh or the same run."""
     if not ((out / "config.yaml").exists() or (out / "episodes.jsonl").exists() or (out / RUN_FILE).exists()):
         return
-    stored = _stored_identity(out)
+    stored = stored_identity(out)
     old, new = _stored_settings(out), flatten_config(yaml.safe_load(dump_config(cfg)))
     key = first_difference(old, new)  # a rerun may change only RESULT_NEUTRAL_KEYS
     if key is not None:
@@ -238,7 +238,8 @@ def _show(value) -> str:
     return value if isinstance(value, str) else json.dumps(value)
 
 
-def _stored_identity(out: Path) -> dict:
+def stored_identity(out: Path) -> dict:
+    """The identity `out`'s run.json records (a ValueError naming what is wrong when it has none)."""
     path = out / RUN_FILE
     if not path.is_file():
         raise ValueError(f"run directory '{out}' was written before run directories recorded their identity "
