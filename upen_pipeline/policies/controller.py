@@ -1,16 +1,17 @@
 """Local controller: follow a geodesic path to the short-term goal with the discrete action set.
 
 Every step it solves a fast-marching distance field from the target over the current traversable
-map (in a window around the agent and the target, so it stays cheap), walks that field downhill to a
-waypoint a short way ahead, and turns until the waypoint is within half a turn step of the heading,
-else moves forward. Forward moves that do not move the agent mark a bump in front of it, so the next
-field routes around what the map did not show; blocked by what the map shows where the field leads on,
-it first searches its own moves for the way through (`lattice`: a passage barely wider than the
-robot; the moves are checked against where they should have taken the robot, and searched anew
-from where they did: actuation noise); repeated bumps trigger a backing-off turn. When the map
-and the bumps leave the robot no way out of where it stands, it feels for one (`probe`): it turns to
-the most open heading it has not yet tried from there and moves forward. Asked to (`retrace`), it drives
-back along its own trail, the one way known to be open.
+map (in a window around the agent and the target, so it stays cheap; marched slower near obstacles,
+the more so the farther its forward moves land beside their heading: `lateral_drift.py`), walks that
+field downhill to a waypoint a short way ahead, and turns until the waypoint is within half a turn
+step of the heading, else moves forward. Forward moves that do not move the agent mark a bump in
+front of it, so the next field routes around what the map did not show; blocked by what the map
+shows where the field leads on, it first searches its own moves for the way through (`lattice`: a
+passage barely wider than the robot; the moves are checked against where they should have taken
+the robot, and searched anew from where they did: actuation noise); repeated bumps trigger a
+backing-off turn. When the map and the bumps leave the robot no way out of where it stands, it
+feels for one (`probe`): it turns to the most open heading it has not yet tried from there and moves
+forward. Asked to (`retrace`), it drives back along its own trail, the one way known to be open.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from scipy import ndimage
 from upen_pipeline.actions import Action
 from upen_pipeline.geometry import GridSpec, compose, wrap_angle
 from upen_pipeline.policies.bump_marks import BumpMarks
+from upen_pipeline.policies.lateral_drift import LateralDrift
 from upen_pipeline.policies.lattice import thread_passage
 from upen_pipeline.policies.probe import RAY_M, BlockedMoves, next_heading
 from upen_pipeline.policies.trail import Trail
@@ -57,6 +59,10 @@ class ControllerConfig:
     # The field is marched slower within this distance (m) beyond the robot radius of an obstacle, so
     # paths keep that much room where there is room (a path on the inflation boundary grazes walls).
     comfort_margin: float = 0.15
+    # Under actuation noise paths keep this many times the RMS sideways offset of the robot's own
+    # forward moves more (`lateral_drift.py`): measured under the paper's noise, a fixed 0.15 m left 23
+    # collisions per 500 steps, 0.25 m 16.
+    drift_margin: float = 2.0
 
     @classmethod
     def for_robot(cls, robot) -> ControllerConfig:
@@ -88,6 +94,7 @@ class Controller:
         self.blocked_moves = BlockedMoves(self.config.bump_lifetime)
         self.probes = 0  # headings tried to get out of a wedge
         self.trail = Trail()
+        self.drift = LateralDrift()
         self._way_back: list[np.ndarray] = []  # trail places still to drive back to, next last
         self.retraces = 0
         self.retraces_given_up = 0  # retraces that a blocked move ended early
@@ -109,6 +116,7 @@ class Controller:
         self._approach = []
         self.blocked_moves.clear()
         self.trail.clear()
+        self.drift.clear()
         self._way_back = []
         self.last_action, self.last_pose, self.consecutive_bumps, self._escape = None, None, 0, []
         self.last_blocked, self._explained_bump, self._course = False, None, None
@@ -142,6 +150,8 @@ class Controller:
                 # obstacle, which no move makes): give it up.
                 self.retraces_given_up += int(bool(self._way_back))
                 self._way_back = []
+            elif not self._jumped(moved):
+                self.drift.add(self.last_pose, pose)
         self.last_blocked = blocked
         self.consecutive_bumps = self.consecutive_bumps + 1 if blocked else 0
         if self.consecutive_bumps >= 3:
@@ -152,6 +162,12 @@ class Controller:
             self.consecutive_bumps = 0
         self.last_pose = np.asarray(pose, dtype=float).copy()
         return blocked
+
+    @property
+    def comfort_margin_m(self) -> float:
+        """The room (m) beyond the robot radius its paths keep where there is room: the usual margin,
+        widened by the sideways scatter of its own forward moves."""
+        return self.config.comfort_margin + self.config.drift_margin * self.drift.rms
 
     def _settle_bump(self) -> None:
         """Mark the explained bump that no search got past."""
@@ -177,10 +193,14 @@ class Controller:
         """Add where the robot stands after a move of `moved` m (inf: the first pose); a pose jump (a
         correction of the estimate, not a move) starts a new trail, since the old one lies in the
         estimate's former frame."""
-        if np.isfinite(moved) and moved > 1.5 * self.config.forward_step:
+        if self._jumped(moved):
             self.trail.clear()
         if moved >= self.config.stuck_motion or not self.trail.places:
             self.trail.add(pose)
+
+    def _jumped(self, moved: float) -> bool:
+        """Whether the estimate moved farther than a step can take the robot: a correction, not a move."""
+        return bool(np.isfinite(moved) and moved > 1.5 * self.config.forward_step)
 
     @property
     def retracing(self) -> bool:
@@ -423,7 +443,7 @@ class Controller:
             clearance = obstacle_distance(blocked)
             radius = self.margin_m / spec.resolution
             window = free_space(blocked, radius, [a, t], distance=clearance)
-            speed = clearance_speed(clearance, radius, cfg.comfort_margin / spec.resolution)
+            speed = clearance_speed(clearance, radius, self.comfort_margin_m / spec.resolution)
             distance = _geodesic_field(window, t, spec.resolution, speed)
             if np.isfinite(distance[a[0], a[1]]):
                 self._field = (distance, lo)

@@ -132,6 +132,7 @@ class Navigator:
                 "retraces_given_up": self.controller.retraces_given_up,
                 "lattice_threads": self.controller.threads, "lattice_rethreads": self.controller.rethreads,
                 "final_approaches": self.controller.approaches,
+                "lateral_drift_m": self.controller.drift.rms,  # widens the room the controller keeps
                 "time_cut_solves": time_cuts() - self.time_cuts_before,  # > 0: not exactly reproducible
                 **self.policy.stats()}
 
