@@ -60,8 +60,8 @@ class ControllerConfig:
     # paths keep that much room where there is room (a path on the inflation boundary grazes walls).
     comfort_margin: float = 0.15
     # Under actuation noise paths keep this many times the RMS sideways offset of the robot's own
-    # forward moves more (`lateral_drift.py`): measured under the paper's noise, a fixed 0.15 m left 23
-    # collisions per 500 steps, 0.25 m 16.
+    # forward moves more (`lateral_drift.py`). Under the paper's noise (exact poses, UPEN, 500 steps)
+    # a fixed 0.15 m left 23 collisions per episode, 0.25 m 16, this margin (0.31 m there) 13.
     drift_margin: float = 2.0
 
     @classmethod
