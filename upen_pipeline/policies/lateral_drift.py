@@ -22,7 +22,7 @@ class LateralDrift:
     out blocked moves and corrections of the estimate that jump farther than a move goes)."""
 
     def __init__(self):
-        self.moves, self._sum_sq = 0, 0.0
+        self.clear()
 
     def clear(self) -> None:
         self.moves, self._sum_sq = 0, 0.0
